@@ -1,0 +1,1 @@
+"""Energetic swarm control as a robot simulator."""
