@@ -1,0 +1,193 @@
+"""Validated, frozen parameter sets.
+
+Every number the paper leaves open (its reference [7] is not available) is chosen
+here, once, with its reason. Changing a run means building a new dataclass with
+:func:`dataclasses.replace`; nothing is mutated in place.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["SwarmParams", "ControllerGains", "check_options"]
+
+
+def _per_member(name: str, value: Any, num_members: int, *, positive: bool) -> np.ndarray:
+    """Broadcast a scalar or length-M value to a read-only (M,) float array."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(num_members, float(arr))
+    elif arr.shape != (num_members,):
+        raise ValueError(
+            f"{name} must be a scalar or an array of length num_members={num_members}, "
+            f"got shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    if positive and np.any(arr <= 0):
+        raise ValueError(f"{name} must be > 0 for every member, got {arr.tolist()}")
+    if not positive and np.any(arr < 0):
+        raise ValueError(f"{name} must be >= 0 for every member, got {arr.tolist()}")
+    arr = arr.copy()
+    arr.flags.writeable = False
+    return arr
+
+
+def _nonneg_scalar(name: str, value: Any, *, positive: bool = False) -> float:
+    try:
+        val = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    if not math.isfinite(val):
+        raise ValueError(f"{name} must be finite, got {val}")
+    if positive and val <= 0:
+        raise ValueError(f"{name} must be > 0, got {val}")
+    if val < 0:
+        raise ValueError(f"{name} must be >= 0, got {val}")
+    return val
+
+
+@dataclass(frozen=True)
+class SwarmParams:
+    """Physical parameters of the swarm model, eq. (1)-(8).
+
+    Per-member fields accept a scalar or a length-``num_members`` array and are
+    stored as read-only ``(M,)`` float arrays.
+
+    Parameters
+    ----------
+    num_members : int
+        M >= 2.
+    dim : int
+        Space dimension n >= 1.
+    mass : float or (M,) array
+        m_i > 0, kilograms.
+    input_gain : float or (M,) array
+        h_i > 0, the control coefficient of eq. (1).
+    damping : float or (M,) array
+        b_i >= 0, viscous damping, N s/m.
+    repulsion : float
+        A >= 0 of eq. (4): repulsion A / r^2 (force magnitude A / r).
+    attraction : float
+        B >= 0 of eq. (4): attraction B / r (constant force magnitude B).
+        A pair is in equilibrium at r = A / B.
+    center_weights : float or (M,) array
+        wbar_i >= 0 with a positive sum, eq. (5).
+    energy_weights : float or (M,) array
+        wtilde_i >= 0, eq. (7).
+    potential_weights : float or (M,) array
+        alpha_i >= 0, eq. (8).
+
+    Defaults (A = 1, B = 0.5, m = h = 1, b = 0.5) put pairs in equilibrium 2 m
+    apart, room for robots 0.4 m long, and keep the paper's bounds of 17 and 25
+    plausible (see the README's results).
+    """
+
+    num_members: int = 6
+    dim: int = 2
+    mass: Any = 1.0
+    input_gain: Any = 1.0
+    damping: Any = 0.5
+    repulsion: float = 1.0
+    attraction: float = 0.5
+    center_weights: Any = 1.0
+    energy_weights: Any = 1.0
+    potential_weights: Any = 1.0
+
+    def __post_init__(self) -> None:
+        m = self.num_members
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 2:
+            raise ValueError(f"num_members must be an integer >= 2, got {m!r}")
+        d = self.dim
+        if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1:
+            raise ValueError(f"dim must be an integer >= 1, got {d!r}")
+        object.__setattr__(self, "num_members", int(m))
+        object.__setattr__(self, "dim", int(d))
+        setf = object.__setattr__
+        setf(self, "mass", _per_member("mass", self.mass, m, positive=True))
+        setf(self, "input_gain", _per_member("input_gain", self.input_gain, m, positive=True))
+        setf(self, "damping", _per_member("damping", self.damping, m, positive=False))
+        setf(self, "repulsion", _nonneg_scalar("repulsion", self.repulsion))
+        setf(self, "attraction", _nonneg_scalar("attraction", self.attraction))
+        for name in ("center_weights", "energy_weights", "potential_weights"):
+            setf(self, name, _per_member(name, getattr(self, name), m, positive=False))
+        if self.center_weights.sum() <= 0:
+            raise ValueError(
+                f"center_weights must have a positive sum, got {self.center_weights.tolist()}"
+            )
+
+    @property
+    def equilibrium_distance(self) -> float:
+        """Pair distance A / B where repulsion balances attraction (inf if B = 0)."""
+        return self.repulsion / self.attraction if self.attraction > 0 else math.inf
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary of the parameters."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            val = getattr(self, f.name)
+            if isinstance(val, np.ndarray):
+                out[f.name] = val.tolist() if np.ptp(val) > 0 else float(val[0])
+            else:
+                out[f.name] = val
+        return out
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Gains and boundary layers of the sliding controllers (19)-(27).
+
+    The paper's values are in its unavailable reference [7]; these are ours.
+    Each sliding variable s obeys s' = -k sat(s / eps) (plus disturbance) near
+    the manifold, so it reaches the layer |s| <= eps in at most |s(0)| / k
+    seconds when k exceeds the disturbance bound on that channel.
+
+    Parameters
+    ----------
+    center_lambda : float
+        lambda_c > 0 of (19), 1/s: the rate at which the center error decays on the
+        sliding surface.
+    center_gain : float
+        k_c > 0 of (20), m/s^2.
+    center_layer : float
+        eps_c > 0, boundary layer of the center surface, m/s.
+    temperature_gain : float
+        k_T > 0 of (23), temperature units per second.
+    temperature_layer : float
+        eps_T > 0, boundary layer of s_T = T - T_des.
+    potential_lambda : float
+        lambda_J > 0 of (26), 1/s.
+    potential_gain : float
+        k_J > 0 of (27).
+    potential_layer : float
+        eps_J > 0, boundary layer of s_J.
+    """
+
+    center_lambda: float = 2.0
+    center_gain: float = 3.0
+    center_layer: float = 0.5
+    temperature_gain: float = 2.0
+    temperature_layer: float = 0.2
+    potential_lambda: float = 2.0
+    potential_gain: float = 20.0
+    potential_layer: float = 2.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            object.__setattr__(
+                self, f.name, _nonneg_scalar(f.name, getattr(self, f.name), positive=True)
+            )
+
+
+def check_options(kind: str, given: dict[str, Any], valid: set[str] | list[str]) -> None:
+    """Raise ``TypeError`` for unknown keyword options, listing the valid ones."""
+    unknown = sorted(set(given) - set(valid))
+    if unknown:
+        raise TypeError(
+            f"unknown {kind} option(s) {unknown}; valid options are {sorted(valid)}"
+        )
