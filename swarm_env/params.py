@@ -52,6 +52,16 @@ def _nonneg_scalar(name: str, value: Any, *, positive: bool = False) -> float:
     return val
 
 
+_PER_MEMBER = (
+    "mass",
+    "input_gain",
+    "damping",
+    "center_weights",
+    "energy_weights",
+    "potential_weights",
+)
+
+
 @dataclass(frozen=True)
 class SwarmParams:
     """Physical parameters of the swarm model, eq. (1)-(8).
@@ -83,9 +93,10 @@ class SwarmParams:
     potential_weights : float or (M,) array
         alpha_i >= 0, eq. (8).
 
-    Defaults (A = 1, B = 0.5, m = h = 1, b = 0.5) put pairs in equilibrium 2 m
-    apart, room for robots 0.4 m long, and keep the paper's bounds of 17 and 25
-    plausible (see the README's results).
+    Defaults (A = 6, B = 2, m = h = 1, b = 0.5) put pairs in equilibrium 3 m
+    apart, with a repulsion strong enough (A / r - B = 10 N at r = 0.5 m) that
+    members carrying robots about 0.35 m across do not collide at T = 1, and keep
+    the paper's bounds of 17 and 25 plausible (see the README's results).
     """
 
     num_members: int = 6
@@ -93,8 +104,8 @@ class SwarmParams:
     mass: Any = 1.0
     input_gain: Any = 1.0
     damping: Any = 0.5
-    repulsion: float = 1.0
-    attraction: float = 0.5
+    repulsion: float = 6.0
+    attraction: float = 2.0
     center_weights: Any = 1.0
     energy_weights: Any = 1.0
     potential_weights: Any = 1.0
@@ -125,6 +136,25 @@ class SwarmParams:
     def equilibrium_distance(self) -> float:
         """Pair distance A / B where repulsion balances attraction (inf if B = 0)."""
         return self.repulsion / self.attraction if self.attraction > 0 else math.inf
+
+    def with_members(self, num_members: int) -> SwarmParams:
+        """The same parameters for another member count.
+
+        Uniform per-member fields carry over as scalars; heterogeneous ones cannot
+        be resized and raise ``ValueError``.
+        """
+        if num_members == self.num_members:
+            return self
+        changes: dict[str, Any] = {"num_members": num_members}
+        for name in _PER_MEMBER:
+            val = getattr(self, name)
+            if np.ptp(val) > 0:
+                raise ValueError(
+                    f"{name} differs between members, so it cannot be resized from "
+                    f"{self.num_members} to {num_members} members; pass a new SwarmParams"
+                )
+            changes[name] = float(val[0])
+        return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary of the parameters."""
@@ -173,9 +203,9 @@ class ControllerGains:
     center_layer: float = 0.5
     temperature_gain: float = 2.0
     temperature_layer: float = 0.2
-    potential_lambda: float = 2.0
-    potential_gain: float = 20.0
-    potential_layer: float = 2.0
+    potential_lambda: float = 1.5
+    potential_gain: float = 60.0
+    potential_layer: float = 5.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -127,8 +127,8 @@ class SwarmModel:
         x = self._check_state("x", x)
         diff = x[:, None, :] - x[None, :, :]
         r2 = np.einsum("ijk,ijk->ij", diff, diff)
-        np.fill_diagonal(r2, 1.0)  # the diagonal's diff is zero; avoid 0/0
-        if not np.all(r2[self._offdiag] > 0.0):
+        r2.flat[:: self.num_members + 1] = 1.0  # the diagonal's diff is zero; avoid 0/0
+        if not r2.min() > 0.0:
             i, j = np.argwhere((r2 <= 0.0) & self._offdiag)[0]
             raise CoincidentMembersError(
                 f"members {i} and {j} coincide at {x[i].tolist()}: the repulsion "
@@ -136,7 +136,7 @@ class SwarmModel:
             )
         r = np.sqrt(r2)
         coef = self.params.repulsion / r2 - self.params.attraction / r
-        np.fill_diagonal(coef, 0.0)
+        coef.flat[:: self.num_members + 1] = 0.0
         # sum_j c_ij (x_i - x_j) = x_i sum_j c_ij - (c x)_i, no (M, M, n) product needed
         return x * coef.sum(axis=1)[:, None] - coef @ x
 
@@ -146,6 +146,8 @@ class SwarmModel:
         v: np.ndarray,
         u: np.ndarray | None = None,
         disturbance: np.ndarray | None = None,
+        *,
+        interaction: np.ndarray | None = None,
     ) -> np.ndarray:
         """Member accelerations of eq. (1): (h (u_in + u) - b v + d) / m.
 
@@ -154,13 +156,16 @@ class SwarmModel:
         x, v : (M, n) arrays, m and m/s
         u : (M, n) or (n M,) array, optional, control forces
         disturbance : (M, n) or (n M,) array, optional, d_i(t) in N
+        interaction : (M, n) array, optional
+            u_in at ``x`` if already computed (e.g. by :meth:`evaluate`), to skip the
+            O(M^2) pair sum.
 
         Returns
         -------
         (M, n) array, m/s^2
         """
         v = self._check_state("v", v)
-        force = self.interaction(x)
+        force = self.interaction(x) if interaction is None else interaction
         if u is not None:
             force = force + self._check_state("u", u)
         acc = self.gain[:, None] * force - self.damping_rate[:, None] * v
