@@ -42,8 +42,11 @@ class TwoLoopConfig:
         Swarm-model and tracker rate; must divide ``physics_hz`` (default 60 Hz).
     window : float
         T_swarm, s, the re-initialisation period; a multiple of the control
-        period (default 0.1 s = 6 ticks). Shorter windows keep model and robots
-        closer; the paper notes the inner loop must be much faster than the outer.
+        period. Default one control period (1/60 s): the model is re-initialised
+        from the robots at every tick. Longer windows let the model run open-loop
+        ahead of the robots; at 0.1 s one seed in five of ``wmr-circle`` loses the
+        swarm when a close pair's repulsion asks more acceleration than the wheels
+        give (README, "Choices").
     kp, kd : float
         DFL tracker gains (default 16 and 8: a critically damped double pole at 4 rad/s,
         faster than the swarm loop's lambda = 2 rad/s, as Section III asks of the inner loop).
@@ -53,7 +56,7 @@ class TwoLoopConfig:
 
     physics_hz: int = 240
     control_hz: int = 60
-    window: float = 0.1
+    window: float = 1.0 / 60.0
     kp: float = 16.0
     kd: float = 8.0
     xi_min: float = 0.1
@@ -92,9 +95,16 @@ class TickRecord:
 
     t: float
     step: StepRecord  # what the swarm layer computed for this tick
-    member_position: np.ndarray  # (N, 2) the tracked reference
+    member_position: np.ndarray  # (N, 2) the tracked reference at the tick's start
+    member_next: np.ndarray  # (N, 2) the member positions the model reaches at the tick's end
     robots: RobotState  # robot state at the start of the tick
+    robots_next: RobotState  # robot state at the end of the tick
     wheel_saturated: np.ndarray  # (N,) bool
+
+    @property
+    def tracking_error(self) -> np.ndarray:
+        """(N,) distance, m, between each robot and its member at the tick's end."""
+        return np.linalg.norm(self.robots_next.position - self.member_next, axis=1)
 
 
 class TwoLoop:
@@ -127,7 +137,7 @@ class TwoLoop:
         world.substeps(1.0 / config.control_hz)  # raises if not an integer multiple
         self.sim, self.world, self.config = sim, world, config
         self.tracker = DFLTracker(world.num_robots, config.kp, config.kd, config.xi_min)
-        self._path: list[tuple[StepRecord, np.ndarray, np.ndarray, np.ndarray]] = []
+        self._path: list[tuple[StepRecord, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._robot_state: RobotState | None = None
 
     def reset(self, x: np.ndarray, v: np.ndarray, t: float = 0.0) -> RobotState:
@@ -156,7 +166,7 @@ class TwoLoop:
             x, v = sim.x, sim.v
             rec = sim.control(nu)
             acc = sim.advance(rec.u, interaction=rec.evaluation.interaction)
-            self._path.append((rec, x, v, acc))
+            self._path.append((rec, x, v, acc, sim.x))
 
     def tick(self, nu: np.ndarray | None = None) -> TickRecord:
         """Advance one control tick (planning a new window when the last one is used up).
@@ -175,7 +185,7 @@ class TwoLoop:
             st = self._robot_state
             self.sim.reset(st.position, st.velocity, self.sim.t)
             self._plan_window(nu)
-        rec, xr, vr, ar = self._path.pop(0)
+        rec, xr, vr, ar, x_next = self._path.pop(0)
         state = self.robot_state
         c, s = np.cos(state.heading), np.sin(state.heading)
         forward = state.velocity[:, 0] * c + state.velocity[:, 1] * s
@@ -193,4 +203,4 @@ class TwoLoop:
         self.world.set_wheel_speeds(wheels.left, wheels.right)
         self.world.step(self.config.substeps)
         self._robot_state = self.world.state()
-        return TickRecord(rec.t, rec, xr, state, wheels.saturated)
+        return TickRecord(rec.t, rec, xr, x_next, state, self._robot_state, wheels.saturated)

@@ -130,7 +130,7 @@ def wmr_metrics(series: dict[str, np.ndarray], config: WmrConfig, body_radius: f
     half = t >= t[-1] / 2
     steady = t >= config.bounds.switch_time
     robot_center_err = np.linalg.norm(series["robot_center"] - series["center_ref"], axis=1)
-    track = np.linalg.norm(series["robot_xy"] - series["member_xy"], axis=2)  # (K, N)
+    track = series["tracking_error"]  # (K, N): robot vs member at each tick's end
     dist = series["min_robot_distance"]
     m.update(
         center_rmse_steady=float(np.sqrt(np.mean(robot_center_err[half] ** 2))),
@@ -212,6 +212,7 @@ def run_wmr_circle(
             rec.add(
                 robot_xy=pos,
                 member_xy=tick.member_position,
+                tracking_error=tick.tracking_error,
                 robot_center=robot_center,
                 min_robot_distance=float(d.min()),
                 wheel_saturated=tick.wheel_saturated,

@@ -176,10 +176,10 @@ def test_urdf_friction_and_motor_torque_reach_the_engine(world):
         0.01
     )
     assert p.getDynamicsInfo(body, names["left_wheel"], physicsClientId=cid)[1] == pytest.approx(
-        1.5
+        2.0
     )
     info = p.getJointInfo(body, names["left_wheel"], physicsClientId=cid)
-    assert info[10] == pytest.approx(1.5) and info[11] == pytest.approx(100.0)
+    assert info[10] == pytest.approx(3.0) and info[11] == pytest.approx(100.0)
 
 
 # ---------------------------------------------------------------- physics vs kinematics
@@ -215,9 +215,10 @@ def test_fixed_wheel_speeds_follow_unicycle_kinematics(world, left, right):
 
 def test_start_from_rest_lags_by_the_motor_torque_limit(world):
     # From rest a speed step is limited by the URDF motor torque: the robot (mass m, both
-    # wheels' spin inertia I) accelerates at a = 2 tau / (r (m + 2 I / r^2)) without wheel
-    # spin, so it ends v^2 / (2 a) behind the kinematic prediction and goes straight.
-    # Measured lag 0.119 m vs 0.120 m predicted.
+    # wheels' spin inertia I) accelerates at most at a = 2 tau / (r (m + 2 I / r^2)), so it
+    # ends at least v^2 / (2 a) behind the kinematic prediction, and goes straight. With
+    # tau = 3 N m the launch also slips a little (the load shifts onto the rear caster):
+    # measured lag 0.086 m against the 0.060 m no-slip bound.
     cid, body = world.client_id, world.body_ids[0]
     links = range(-1, p.getNumJoints(body, physicsClientId=cid))
     masses = [p.getDynamicsInfo(body, j, physicsClientId=cid)[0] for j in links]
@@ -231,7 +232,7 @@ def test_start_from_rest_lags_by_the_motor_torque_limit(world):
     state = world.state()
     v = 10.0 * r
     lag = 2.0 * v - state.position[0, 0]
-    assert lag == pytest.approx(v**2 / (2 * accel), rel=0.1)
+    assert v**2 / (2 * accel) <= lag <= 1.6 * v**2 / (2 * accel)
     assert abs(state.position[0, 1]) < 1e-3
     assert abs(np.degrees(state.heading[0])) < 0.1
 

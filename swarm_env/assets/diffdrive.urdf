@@ -16,12 +16,14 @@
     battery  1.5 kg point-like ballast 0.10 m behind the axle (inside the chassis): puts the
              centre of mass 2.2 cm behind the axle so the robot rests on three points
     wheels   r = 0.10 m, 0.04 m wide, 0.5 kg, joint origins at y = +-0.15 m (axle length
-             0.30 m), limit 100 rad/s (10 m/s ground speed), motor torque 1.5 N m
-             (4.2 m/s^2 of forward acceleration; below what the tyres transmit, so a step
-             in the speed command does not spin the wheels, and below the 8 N m that
-             would lift the wheels off the ground), tyre friction 1.5 (x 1.0 of the
-             ground): the paper's outer swarm members need ~9 m/s^2 of lateral
-             acceleration at ~9 m/s; with 1.0 the robot spins out above ~7 m/s^2
+             0.30 m), limit 100 rad/s (10 m/s ground speed), motor torque 3.0 N m
+             (about 9 m/s^2 of forward acceleration: the swarm model's members
+             accelerate at up to ~10 m/s^2 in steady state, and a weaker motor makes the
+             robots lag them, which the re-initialisation then feeds back into T; below
+             the ~5.4 N m the tyres transmit at rest, so a speed step slips only a little at launch
+             (tests/test_robots.py measures it), and below the 8 N m that would lift them off the ground),
+             tyre friction 2.0 (x 1.0 of the ground, a grippy rubber on a sports floor):
+             the outer members need ~9 m/s^2 of lateral acceleration at ~9 m/s
     casters  spheres r = 0.05 m, 0.1 kg, fixed joints, lateral friction 0.01 (ball casters);
              the rear one touches the ground, the front one is 5 mm clear of it and only
              catches the robot when it pitches forward (hard braking)
@@ -99,7 +101,7 @@
       </geometry>
     </collision>
     <contact>
-      <lateral_friction value="1.5"/>
+      <lateral_friction value="2.0"/>
       <rolling_friction value="0.0"/>
       <spinning_friction value="0.0"/>
     </contact>
@@ -125,7 +127,7 @@
       </geometry>
     </collision>
     <contact>
-      <lateral_friction value="1.5"/>
+      <lateral_friction value="2.0"/>
       <rolling_friction value="0.0"/>
       <spinning_friction value="0.0"/>
     </contact>
@@ -136,7 +138,7 @@
     <child link="left_wheel"/>
     <origin xyz="0 0.15 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit effort="1.5" velocity="100.0"/>
+    <limit effort="3.0" velocity="100.0"/>
     <dynamics damping="0.0" friction="0.0"/>
   </joint>
 
@@ -145,7 +147,7 @@
     <child link="right_wheel"/>
     <origin xyz="0 -0.15 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit effort="1.5" velocity="100.0"/>
+    <limit effort="3.0" velocity="100.0"/>
     <dynamics damping="0.0" friction="0.0"/>
   </joint>
 
