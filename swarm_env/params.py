@@ -93,10 +93,11 @@ class SwarmParams:
     potential_weights : float or (M,) array
         alpha_i >= 0, eq. (8).
 
-    Defaults (A = 6, B = 2, m = h = 1, b = 0.5) put pairs in equilibrium 3 m
-    apart, with a repulsion strong enough (A / r - B = 10 N at r = 0.5 m) that
-    members carrying robots about 0.35 m across do not collide at T = 1, and keep
-    the paper's bounds of 17 and 25 plausible (see the README's results).
+    Defaults (A = 10, B = 2, m = h = 1, b = 0.5) put pairs in equilibrium 5 m
+    apart, with a repulsion strong enough (A / r - B = 18 N at r = 0.5 m) that
+    members carrying robots 0.5 m across do not collide at T = 1 (closest pass
+    about 0.85 m over seeds 0-6 of ``wmr-circle``), and keep the paper's bounds
+    of 17 and 25 plausible (see the README's results).
     """
 
     num_members: int = 6
@@ -104,7 +105,7 @@ class SwarmParams:
     mass: Any = 1.0
     input_gain: Any = 1.0
     damping: Any = 0.5
-    repulsion: float = 6.0
+    repulsion: float = 10.0
     attraction: float = 2.0
     center_weights: Any = 1.0
     energy_weights: Any = 1.0
@@ -199,8 +200,8 @@ class ControllerGains:
     """
 
     center_lambda: float = 2.0
-    center_gain: float = 3.0
-    center_layer: float = 0.5
+    center_gain: float = 4.0
+    center_layer: float = 0.1
     temperature_gain: float = 2.0
     temperature_layer: float = 0.2
     potential_lambda: float = 1.5

@@ -43,8 +43,9 @@ class RobotModel:
     max_wheel_speed : float
         Wheel angular speed limit, rad/s (both directions).
     body_radius : float
-        Radius of a circle containing the chassis footprint (half its diagonal), metres;
-        used for collision checks.
+        Radius of a circle about the base origin containing the robot's footprint: the
+        chassis (half its diagonal) and the wheels (joint offset plus wheel radius, since
+        the wheel collision shape is a sphere), metres; used for collision checks.
     urdf_path : pathlib.Path or None
         URDF the numbers came from; ``None`` for a purely kinematic model (no simulation).
 
@@ -96,8 +97,9 @@ class RobotModel:
             collision shapes must agree, which catches a half-edited file),
             ``axle_length`` as the distance between the origins of ``left_wheel_joint`` and
             ``right_wheel_joint``, ``max_wheel_speed`` as the smaller of the two joints'
-            ``<limit velocity>``, ``body_radius`` as half the diagonal of the footprint of
-            the box on the link both wheels are attached to.
+            ``<limit velocity>``, ``body_radius`` as the larger of half the diagonal of the
+            box on the link both wheels are attached to and the wheels' reach from the base
+            origin (in-plane joint offset plus wheel radius).
 
         Raises
         ------
@@ -152,7 +154,10 @@ class RobotModel:
             wheel_radius=radii[0],
             axle_length=math.dist(origins[0], origins[1]),
             max_wheel_speed=min(limits),
-            body_radius=0.5 * math.hypot(box[0], box[1]),
+            body_radius=max(
+                0.5 * math.hypot(box[0], box[1]),
+                *(math.hypot(o[0], o[1]) + radii[0] for o in origins),
+            ),
             urdf_path=urdf.resolve(),
         )
 

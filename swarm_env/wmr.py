@@ -69,9 +69,7 @@ class WmrConfig:
     bounds: BoundSchedule = field(default_factory=lambda: BoundSchedule(25.0, 17.0, 5.0))
     loop: TwoLoopConfig = field(default_factory=TwoLoopConfig)
     params: SwarmParams = field(default_factory=SwarmParams)
-    gains: ControllerGains = field(
-        default_factory=lambda: ControllerGains(center_gain=4.0, center_layer=0.2)
-    )
+    gains: ControllerGains = field(default_factory=ControllerGains)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration) and self.duration > 0):
@@ -288,13 +286,15 @@ def run_wmr_circle(
             result.files["inputs_plot"] = str(
                 plot_inputs(series, out_dir / "inputs.png", title="wmr-circle: member forces u")
             )
+            # the last lap only: five overlaid laps hide the robot-member agreement
+            lap = series["t"] >= series["t"][-1] - 2 * np.pi / abs(config.angular_rate)
             result.files["paths_plot"] = str(
                 plot_paths(
-                    series["robot_xy"],
-                    series["member_xy"],
-                    series["center_ref"],
+                    series["robot_xy"][lap],
+                    series["member_xy"][lap],
+                    series["center_ref"][lap],
                     out_dir / "paths.png",
-                    title="wmr-circle: robots vs swarm-model members",
+                    title="wmr-circle, last lap: robots vs swarm-model members",
                 )
             )
         if video_path is not None:

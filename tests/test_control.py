@@ -104,7 +104,7 @@ def test_disturbance_is_rejected_within_layer_bound():
     from swarm_env.simulation import SinusoidalDisturbance
 
     params = SwarmParams(num_members=6)
-    gains = ControllerGains(center_gain=4.0, center_layer=0.2)
+    gains = ControllerGains()
     ref = Reference(Circle(), Constant(1.0), Constant(30.0))
     sim = SwarmSimulation(
         SwarmModel(params),

@@ -42,7 +42,8 @@ def test_robot_model_reads_the_urdf_numbers():
     assert model.wheel_radius == pytest.approx(0.10)
     assert model.axle_length == pytest.approx(0.30)
     assert model.max_wheel_speed == pytest.approx(100.0)
-    assert model.body_radius == pytest.approx(0.5 * np.hypot(0.32, 0.24))
+    # the wheels (joint at 0.15 m, sphere of 0.10 m) reach past the chassis' half diagonal
+    assert model.body_radius == pytest.approx(max(0.5 * np.hypot(0.32, 0.24), 0.15 + 0.10))
     assert model.max_speed == pytest.approx(10.0)
     assert model.urdf_path == asset_path("diffdrive.urdf")
 
