@@ -16,6 +16,7 @@ import pybullet as p
 import pybullet_data
 from numpy.typing import ArrayLike, NDArray
 
+from swarm_env._validate import finite_array
 from swarm_env.robot_model import LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT, RobotModel
 
 __all__ = ["ROBOT_COLORS", "RobotState", "RobotWorld"]
@@ -303,10 +304,10 @@ class RobotWorld:
         """
         cid = self._cid()
         n = self.num_robots
-        xy = _array("positions", positions, (n, 2))
-        yaw = _array("headings", headings, (n,))
-        v = np.zeros(n) if speeds is None else _array("speeds", speeds, (n,))
-        w = np.zeros(n) if yaw_rates is None else _array("yaw_rates", yaw_rates, (n,))
+        xy = finite_array("positions", positions, (n, 2))
+        yaw = finite_array("headings", headings, (n,))
+        v = np.zeros(n) if speeds is None else finite_array("speeds", speeds, (n,))
+        w = np.zeros(n) if yaw_rates is None else finite_array("yaw_rates", yaw_rates, (n,))
         half = 0.5 * self.robot.axle_length
         wheel = np.stack(((v - w * half), (v + w * half)), axis=1) / self.robot.wheel_radius
         if np.any(np.abs(wheel) > self.robot.max_wheel_speed):
@@ -343,8 +344,8 @@ class RobotWorld:
         """
         cid = self._cid()
         limit = self.robot.max_wheel_speed
-        wl = np.clip(_array("left", left, (self.num_robots,)), -limit, limit)
-        wr = np.clip(_array("right", right, (self.num_robots,)), -limit, limit)
+        wl = np.clip(finite_array("left", left, (self.num_robots,)), -limit, limit)
+        wr = np.clip(finite_array("right", right, (self.num_robots,)), -limit, limit)
         for i, body in enumerate(self._bodies):
             p.setJointMotorControlArray(
                 body,
@@ -424,8 +425,8 @@ class RobotWorld:
             On non-(4, 4) matrices or non-positive sizes.
         """
         cid = self._cid()
-        view = _array("view_matrix", view_matrix, (4, 4))
-        proj = _array("projection_matrix", projection_matrix, (4, 4))
+        view = finite_array("view_matrix", view_matrix, (4, 4))
+        proj = finite_array("projection_matrix", projection_matrix, (4, 4))
         for name, size in (("width", width), ("height", height)):
             if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
                 raise ValueError(f"{name} must be a positive int, got {size!r}")
@@ -480,15 +481,3 @@ class RobotWorld:
             raise RuntimeError("RobotWorld is closed")
         return self._client
 
-
-def _array(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
-    """``value`` as a finite float array of ``shape``, else ValueError naming it."""
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a numeric array of shape {shape}") from None
-    if array.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be finite, got non-finite entries")
-    return array

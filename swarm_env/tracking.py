@@ -21,12 +21,12 @@ This module is pure numpy (no physics engine), so it can be tested on the ideal 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from swarm_env._validate import finite_array, positive_float
 from swarm_env.robot_model import RobotModel
 
 __all__ = ["DFLTracker", "WheelCommand", "integrate_unicycle"]
@@ -85,9 +85,9 @@ class DFLTracker:
         if num_robots < 1:
             raise ValueError(f"num_robots must be a positive int, got {num_robots!r}")
         self.num_robots = int(num_robots)
-        self.kp = _positive("kp", kp)
-        self.kd = _positive("kd", kd)
-        self.xi_min = _positive("xi_min", xi_min)
+        self.kp = positive_float("kp", kp)
+        self.kd = positive_float("kd", kd)
+        self.xi_min = positive_float("xi_min", xi_min)
         self._xi = np.zeros(self.num_robots)
         self._guard_count = np.zeros(self.num_robots, dtype=np.int64)
 
@@ -118,7 +118,7 @@ class DFLTracker:
         xi = np.asarray(xi0, dtype=float)
         if xi.ndim == 0:
             xi = np.full(self.num_robots, float(xi))
-        _check("xi0", xi, (self.num_robots,))
+        finite_array("xi0", xi, (self.num_robots,))
         self._xi = xi.copy()
         self._guard_count[:] = 0
 
@@ -173,14 +173,14 @@ class DFLTracker:
             If an array has the wrong shape or non-finite entries, or ``dt`` is not positive.
         """
         n = self.num_robots
-        p = _check("position", position, (n, 2))
-        th = _check("heading", heading, (n,))
-        pd = _check("ref_pos", ref_pos, (n, 2))
-        vd = _check("ref_vel", ref_vel, (n, 2))
-        ad = _check("ref_acc", ref_acc, (n, 2))
-        step = _positive("dt", dt)
+        p = finite_array("position", position, (n, 2))
+        th = finite_array("heading", heading, (n,))
+        pd = finite_array("ref_pos", ref_pos, (n, 2))
+        vd = finite_array("ref_vel", ref_vel, (n, 2))
+        ad = finite_array("ref_acc", ref_acc, (n, 2))
+        step = positive_float("dt", dt)
         if speed is not None:
-            self._xi = _check("speed", speed, (n,)).copy()
+            self._xi = finite_array("speed", speed, (n,)).copy()
 
         # Singularity guard: push |xi| up to xi_min, keeping the sign (0 counts as forward).
         low = np.abs(self._xi) < self.xi_min
@@ -193,7 +193,7 @@ class DFLTracker:
         if velocity is None:
             pdot = xi[:, None] * np.stack((c, s), axis=1)
         else:
-            pdot = _check("velocity", velocity, (n, 2))
+            pdot = finite_array("velocity", velocity, (n, 2))
         u = ad + self.kp * (pd - p) + self.kd * (vd - pdot)
         a = c * u[:, 0] + s * u[:, 1]
         omega = (-s * u[:, 0] + c * u[:, 1]) / xi
@@ -231,8 +231,8 @@ class DFLTracker:
         vv = np.atleast_1d(np.asarray(v, dtype=float))
         if vv.ndim != 1:
             raise ValueError(f"v must be a 1-D (N,) array, got shape {vv.shape}")
-        ww = _check("omega", np.atleast_1d(np.asarray(omega, dtype=float)), vv.shape)
-        _check("v", vv, vv.shape)
+        ww = finite_array("omega", np.atleast_1d(np.asarray(omega, dtype=float)), vv.shape)
+        finite_array("v", vv, vv.shape)
         half = 0.5 * robot.axle_length
         right = (vv + ww * half) / robot.wheel_radius
         left = (vv - ww * half) / robot.wheel_radius
@@ -274,11 +274,11 @@ def integrate_unicycle(pose: ArrayLike, v: ArrayLike, omega: ArrayLike, dt: floa
     q = np.asarray(pose, dtype=float)
     if q.ndim != 2 or q.shape[1] != 3:
         raise ValueError(f"pose must be an (N, 3) array, got shape {q.shape}")
-    q = _check("pose", q, q.shape)
+    q = finite_array("pose", q, q.shape)
     n = q.shape[0]
-    vv = _check("v", np.broadcast_to(np.asarray(v, dtype=float), (n,)), (n,))
-    ww = _check("omega", np.broadcast_to(np.asarray(omega, dtype=float), (n,)), (n,))
-    step = _positive("dt", dt)
+    vv = finite_array("v", np.broadcast_to(np.asarray(v, dtype=float), (n,)), (n,))
+    ww = finite_array("omega", np.broadcast_to(np.asarray(omega, dtype=float), (n,)), (n,))
+    step = positive_float("dt", dt)
     half_turn = 0.5 * ww * step
     chord = vv * step * np.sinc(half_turn / np.pi)  # np.sinc(x) = sin(pi x) / (pi x)
     mid = q[:, 2] + half_turn
@@ -289,25 +289,3 @@ def integrate_unicycle(pose: ArrayLike, v: ArrayLike, omega: ArrayLike, dt: floa
     return out
 
 
-def _positive(name: str, value: float) -> float:
-    """``value`` as a float, or ValueError if it is not a positive finite number."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}") from None
-    if not math.isfinite(number) or number <= 0.0:
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    return number
-
-
-def _check(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
-    """``value`` as a float array of ``shape`` with finite entries, else ValueError."""
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a numeric array of shape {shape}") from None
-    if array.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be finite, got non-finite entries")
-    return array
