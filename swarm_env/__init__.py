@@ -5,7 +5,9 @@ The pure-numpy layers (``params``, ``swarm``, ``references``, ``control``,
 that talks to the physics engine.
 """
 
+from . import envs as _envs  # noqa: F401  (registers the Gymnasium environments)
 from .control import ControlOutput, SlidingController
+from .expert import ExpertPolicy
 from .params import ControllerGains, SwarmParams
 from .references import Circle, Constant, FromCallable, Reference, Sinusoid
 from .swarm import CoincidentMembersError, SwarmEvaluation, SwarmModel, SwarmOutputs
@@ -16,6 +18,7 @@ __all__ = [
     "Constant",
     "ControlOutput",
     "ControllerGains",
+    "ExpertPolicy",
     "FromCallable",
     "Reference",
     "Sinusoid",

@@ -20,12 +20,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .robots import RobotState, RobotWorld
 from .simulation import StepRecord, SwarmSimulation
 from .tracking import DFLTracker
+
+if TYPE_CHECKING:  # the engine is loaded by whoever builds the RobotWorld, not here
+    from .robots import RobotState, RobotWorld
 
 __all__ = ["TwoLoopConfig", "TwoLoop", "TickRecord"]
 

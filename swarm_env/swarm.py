@@ -128,7 +128,9 @@ class SwarmModel:
         diff = x[:, None, :] - x[None, :, :]
         r2 = np.einsum("ijk,ijk->ij", diff, diff)
         r2.flat[:: self.num_members + 1] = 1.0  # the diagonal's diff is zero; avoid 0/0
-        if not r2.min() > 0.0:
+        if not r2.min() > 0.0:  # also False for NaN
+            if not np.all(np.isfinite(x)):
+                raise ValueError(f"x must be finite, got non-finite positions {x.tolist()}")
             i, j = np.argwhere((r2 <= 0.0) & self._offdiag)[0]
             raise CoincidentMembersError(
                 f"members {i} and {j} coincide at {x[i].tolist()}: the repulsion "

@@ -18,6 +18,9 @@ NUMPY_LAYERS = [
     "swarm_env.tracking",
     "swarm_env.simulation",
     "swarm_env.scenarios",
+    "swarm_env.hierarchy",
+    "swarm_env.wmr",
+    "swarm_env.envs.point_mass",
 ]
 
 

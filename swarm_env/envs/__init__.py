@@ -1,0 +1,62 @@
+"""Gymnasium environments of the energetic swarm.
+
+=============================== ===============================================
+``EnergeticSwarm-v0``           :class:`~swarm_env.envs.robot_env.EnergeticSwarmEnv`:
+                                the ``wmr-circle`` task on six PyBullet robots
+``EnergeticSwarmPointMass-v0``  :class:`~swarm_env.envs.point_mass.EnergeticSwarmPointMassEnv`:
+                                the swarm model alone (circle or regulation task)
+=============================== ===============================================
+
+Both are registered (string entry points, ``max_episode_steps=1800`` = 30 s) when
+``swarm_env`` is imported, so ``gymnasium.make("swarm_env:EnergeticSwarm-v0")`` works
+without importing ``swarm_env`` first. Importing this package loads no physics engine;
+the classes are imported lazily on attribute access.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+
+__all__ = [
+    "ROBOT_ENV_ID",
+    "POINT_MASS_ENV_ID",
+    "EnergeticSwarmEnv",
+    "EnergeticSwarmPointMassEnv",
+    "register_envs",
+]
+
+ROBOT_ENV_ID = "EnergeticSwarm-v0"
+POINT_MASS_ENV_ID = "EnergeticSwarmPointMass-v0"
+#: 30 s at 60 Hz (``core.MAX_EPISODE_STEPS``; kept here so registering imports nothing heavy).
+MAX_EPISODE_STEPS = 1800
+_ENTRY_POINTS = {
+    ROBOT_ENV_ID: "swarm_env.envs.robot_env:EnergeticSwarmEnv",
+    POINT_MASS_ENV_ID: "swarm_env.envs.point_mass:EnergeticSwarmPointMassEnv",
+}
+
+
+def register_envs() -> None:
+    """Register both environments with Gymnasium (idempotent)."""
+    for env_id, entry_point in _ENTRY_POINTS.items():
+        if env_id not in gymnasium.registry:  # re-registering warns
+            gymnasium.register(
+                id=env_id, entry_point=entry_point, max_episode_steps=MAX_EPISODE_STEPS
+            )
+
+
+def __getattr__(name: str) -> Any:
+    # lazy: the robot env imports the physics engine, the point-mass env does not
+    if name == "EnergeticSwarmEnv":
+        from .robot_env import EnergeticSwarmEnv
+
+        return EnergeticSwarmEnv
+    if name == "EnergeticSwarmPointMassEnv":
+        from .point_mass import EnergeticSwarmPointMassEnv
+
+        return EnergeticSwarmPointMassEnv
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+register_envs()

@@ -1,0 +1,716 @@
+"""Machinery shared by the energetic-swarm Gymnasium environments.
+
+:class:`SwarmEnvBase` owns everything that does not depend on the plant: the
+normalised action and its conversion to the virtual input ``nu``, the observation,
+the reward and its terms, termination, ``info`` and the reset options. A subclass
+provides the plant (the PyBullet two-loop scheme or the bare swarm model) through
+five hooks (``_plant_reset``, ``_plant_step``, ``_plant_state``, ``_plant_close``,
+``_render_frame``).
+
+Two small adapters let the env drive the existing simulation without changing it:
+
+* :class:`ActionController` stands in for the :class:`SlidingController` inside the
+  :class:`SwarmSimulation`: it evaluates the sliding laws at the state the simulation
+  is at and returns either the agent's ``nu`` (virtual mode) or the laws' ``nu`` plus
+  the agent's residual (residual mode). A zero residual adds ``0.0``, so residual mode
+  with zero action is the scenario's own closed loop, bit for bit.
+* :class:`CachingSwarmModel` remembers its last :meth:`evaluate`. The env evaluates the
+  model at the post-step state for the observation; the next control step evaluates at
+  the very same state and gets the cached result, so a step costs one model evaluation,
+  as in the bare simulation loop.
+
+This module imports no physics engine.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..allocation import AllocationResult, min_feasible_bound
+from ..control import ControlOutput, SlidingController
+from ..params import ControllerGains, SwarmParams, check_options
+from ..references import Reference, ReferenceSample
+from ..simulation import BoundSchedule
+from ..swarm import CoincidentMembersError, SwarmEvaluation, SwarmModel
+
+__all__ = [
+    "ACTION_MODES",
+    "CONTROL_HZ",
+    "DEFAULT_REWARD_WEIGHTS",
+    "EPISODE_SECONDS",
+    "MAX_EPISODE_STEPS",
+    "OBS_CLIP",
+    "ActionController",
+    "CachingReference",
+    "CachingSwarmModel",
+    "SwarmEnvBase",
+    "TaskSpec",
+]
+
+#: Control rate of both environments, Hz: one env step = one control tick = 1/60 s.
+CONTROL_HZ = 60
+#: Episode length used for the time feature and the registered TimeLimit, s.
+EPISODE_SECONDS = 30.0
+#: ``max_episode_steps`` of the registered environments (30 s at 60 Hz).
+MAX_EPISODE_STEPS = int(EPISODE_SECONDS * CONTROL_HZ)
+#: Every observation entry is clipped to ``[-OBS_CLIP, OBS_CLIP]`` (the Box bounds).
+OBS_CLIP = 10.0
+ACTION_MODES = ("virtual", "residual")
+RENDER_MODES = ("rgb_array",)
+#: Default reward weights; see the environments' docstrings for the formula.
+DEFAULT_REWARD_WEIGHTS: Mapping[str, float] = {
+    "center": 1.0,  # per m^2 of center error
+    "temperature": 1.0,  # per (T - T_des)^2
+    "potential": 1.0,  # per ((J - J_des) / J_des)^2
+    "effort": 1e-4,  # per N^2 of sum_k u_k^2
+    "saturation": 0.1,  # per step with an active force bound
+    "infeasible": 1.0,  # per step whose allocation missed B u = nu
+    "termination": 100.0,  # once, on the terminating step
+}
+#: Reference force for the bound feature: ``BOUND_REF / U(t)`` (0 when unbounded), N.
+BOUND_REF = 10.0
+#: Member colours (matplotlib tab10, RGB 0-255), cycled.
+PALETTE: tuple[tuple[int, int, int], ...] = (
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
+)
+
+
+# ----------------------------------------------------------------------------- adapters
+
+
+class CachingSwarmModel(SwarmModel):
+    """A :class:`SwarmModel` whose :meth:`evaluate` reuses its last result for the same state.
+
+    The cache holds one entry keyed by the values (not the identity) of ``x`` and ``v``:
+    :meth:`evaluate` is a pure function of them, so a hit returns exactly what a fresh
+    call would (the same object, which callers only read).
+    """
+
+    def __init__(self, params: SwarmParams) -> None:
+        super().__init__(params)
+        self._key_x: np.ndarray | None = None
+        self._key_v: np.ndarray | None = None
+        self._cached: SwarmEvaluation | None = None
+
+    def evaluate(self, x: np.ndarray, v: np.ndarray) -> SwarmEvaluation:
+        """Outputs, interaction, drift and B at ``(x, v)`` (cached; see the class doc)."""
+        kx, kv = self._key_x, self._key_v
+        if (
+            kx is not None
+            and kv is not None
+            and x.shape == kx.shape
+            and v.shape == kv.shape
+            and (x == kx).all()
+            and (v == kv).all()
+            and self._cached is not None
+        ):
+            return self._cached
+        ev = super().evaluate(x, v)
+        self._key_x = np.array(x, dtype=float)
+        self._key_v = np.array(v, dtype=float)
+        self._cached = ev
+        return ev
+
+
+class CachingReference:
+    """A :class:`Reference` whose :meth:`sample` reuses its last result for the same time.
+
+    The env samples the reference at the post-step time for the observation; the next
+    control step samples at the same time and gets the same (read-only) sample.
+    """
+
+    def __init__(self, reference: Reference) -> None:
+        self.reference = reference
+        self.center = reference.center
+        self.temperature = reference.temperature
+        self.potential = reference.potential
+        self._t: float | None = None
+        self._sample: ReferenceSample | None = None
+
+    def sample(self, t: float) -> ReferenceSample:
+        """The reference at ``t`` (s), cached."""
+        if t != self._t or self._sample is None:
+            self._sample = self.reference.sample(t)
+            self._t = t
+        return self._sample
+
+
+class ActionController:
+    """Drop-in for the simulation's controller that applies the agent's action.
+
+    Parameters
+    ----------
+    gains : ControllerGains
+        Gains of the wrapped :class:`SlidingController` (the scenario's).
+    mode : {"virtual", "residual"}
+        ``"virtual"``: the returned ``nu`` is :attr:`command`. ``"residual"``: it is the
+        sliding laws' ``nu`` plus :attr:`command`.
+    size : int
+        Length of nu, n + 2.
+
+    Attributes
+    ----------
+    base : SlidingController
+    command : (n + 2,) array
+        Set by the env before each control step.
+    """
+
+    def __init__(self, gains: ControllerGains, mode: str, size: int) -> None:
+        self.base = SlidingController(gains)
+        self.gains = gains
+        self.mode = mode
+        self.command = np.zeros(size)
+
+    def compute(self, ev: SwarmEvaluation, ref: ReferenceSample) -> ControlOutput:
+        """The sliding laws at ``ev``, with ``nu`` replaced or offset by :attr:`command`."""
+        out = self.base.compute(ev, ref)
+        # out.nu is a fresh array of this call: edit it in place (x + 0.0 == x exactly)
+        if self.mode == "virtual":
+            out.nu[:] = self.command
+        else:
+            np.add(out.nu, self.command, out=out.nu)
+        return out
+
+
+# ----------------------------------------------------------------------------- task
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """Everything an environment needs to know about its task (internal).
+
+    Attributes
+    ----------
+    name : str
+    params : SwarmParams
+    gains : ControllerGains
+    make_reference : callable ``(T_des, J_des) -> Reference``
+    initial_state : callable ``rng -> (x, v)``, (M, n) arrays
+    disturbance : callable ``(t, M) -> (M, n)`` or None
+    bounds : BoundSchedule or None
+        None = unbounded pinv allocation.
+    temperature_target, potential_target : float
+        Default T_des, J_des.
+    action_scale : (n + 2,) array
+        nu per unit action (m/s^2, 1/s, J units / s^2).
+    phase_rate : float, rad/s
+        Angular rate of the phase features (the circle's).
+    path : (K, 2) array or None
+        Desired center path (first two axes), for rendering.
+    view_radius : float, m
+        Half-width of the rendered ground area around the origin.
+    """
+
+    name: str
+    params: SwarmParams
+    gains: ControllerGains
+    make_reference: Callable[[float, float], Reference]
+    initial_state: Callable[[np.random.Generator], tuple[np.ndarray, np.ndarray]]
+    disturbance: Callable[[float, int], np.ndarray] | None
+    bounds: BoundSchedule | None
+    temperature_target: float
+    potential_target: float
+    action_scale: np.ndarray
+    phase_rate: float
+    path: np.ndarray | None
+    view_radius: float
+
+
+@dataclass
+class PlantStep:
+    """What one plant step reports back to :class:`SwarmEnvBase` (internal)."""
+
+    u: np.ndarray  # (M, n) force held over the step, N
+    nu: np.ndarray  # (n + 2,) virtual input asked of the allocation
+    allocation: AllocationResult
+    bound: float | None  # N, None = unbounded
+    effectiveness: np.ndarray  # B at the step's start, for the optional LP
+    extra: dict[str, Any]  # plant-specific info entries
+
+
+def positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
+    """``value`` as a finite float > 0 (or >= 0), else ValueError naming ``name``."""
+    try:
+        val = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    if (
+        isinstance(value, bool)
+        or not math.isfinite(val)
+        or val < 0
+        or (val == 0 and not allow_zero)
+    ):
+        allowed = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be a finite number {allowed}, got {value!r}")
+    return val
+
+
+def positive_int(name: str, value: Any, minimum: int) -> int:
+    """``value`` as an int >= ``minimum``, else ValueError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def choice(name: str, value: Any, allowed: tuple) -> Any:
+    """``value`` if it is one of ``allowed``, else ValueError listing them."""
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")
+    return value
+
+
+# ----------------------------------------------------------------------------- base env
+
+
+class SwarmEnvBase(gym.Env):
+    """Common part of the swarm environments (see the subclasses for the spec).
+
+    Parameters
+    ----------
+    task : TaskSpec
+    render_mode : {"rgb_array"} or None
+    action_mode : {"virtual", "residual"}
+    residual_scale : float
+        Residual per unit action as a fraction of :attr:`action_scale`.
+    compute_min_bound : bool
+        Solve the min-feasible-bound LP every step (about 3 ms) for ``info``.
+    reward_weights : mapping, optional
+        Overrides of :data:`DEFAULT_REWARD_WEIGHTS` (each >= 0).
+    arena_radius : float, m
+        A member farther than this from the desired center ends the episode.
+    collision_distance : float, m
+        Members (robots) closer than this end the episode (0 disables).
+
+    Attributes
+    ----------
+    task : TaskSpec
+    num_members, dim : int
+        M and n.
+    dt : float
+        Step duration, 1/60 s.
+    action_scale : (n + 2,) array
+        nu per unit action in virtual mode (m/s^2, 1/s, m^2/s^2).
+    residual_scale : (n + 2,) array
+        nu per unit action added to the sliding controller's in residual mode.
+    length_scale, speed_scale : float
+        L (m) and V (m/s) of the relative member positions and velocities.
+    observation_names : list of str
+        One name per observation entry.
+    reward_weights : dict of str to float
+    """
+
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": CONTROL_HZ}
+
+    def __init__(
+        self,
+        task: TaskSpec,
+        *,
+        render_mode: str | None,
+        action_mode: str,
+        residual_scale: float,
+        compute_min_bound: bool,
+        reward_weights: Mapping[str, float] | None,
+        arena_radius: float,
+        collision_distance: float,
+    ) -> None:
+        super().__init__()
+        if render_mode is not None:
+            choice("render_mode", render_mode, (None, *RENDER_MODES))
+        self.render_mode = render_mode
+        self.action_mode = choice("action_mode", action_mode, ACTION_MODES)
+        self.residual_fraction = positive("residual_scale", residual_scale)
+        if not isinstance(compute_min_bound, (bool, np.bool_)):
+            raise ValueError(f"compute_min_bound must be a bool, got {compute_min_bound!r}")
+        self.compute_min_bound = bool(compute_min_bound)
+        self.reward_weights = self._weights(reward_weights)
+        self.arena_radius = positive("arena_radius", arena_radius)
+        self.collision_distance = positive(
+            "collision_distance", collision_distance, allow_zero=True
+        )
+        self.task = task
+        m, n = task.params.num_members, task.params.dim
+        self.num_members, self.dim = m, n
+        self.dt = 1.0 / CONTROL_HZ
+        self.action_scale = np.asarray(task.action_scale, dtype=float).copy()
+        self.residual_scale = self.residual_fraction * self.action_scale
+        # Fixed observation scales (from the task's default targets, so they do not
+        # change between episodes when a reset option changes the targets).
+        p = task.params
+        self.length_scale = math.sqrt(
+            2.0 * task.potential_target / float(p.potential_weights.sum())
+        )
+        self.speed_scale = math.sqrt(
+            2.0 * m * task.temperature_target / float(p.energy_weights.sum())
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(n + 2,), dtype=np.float32)
+        self.observation_names = self._observation_names()
+        size = len(self.observation_names)
+        self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, shape=(size,), dtype=np.float32)
+        # raw observation * _obs_gain = scaled observation (one multiply per step)
+        gain = np.ones(size)
+        sc = self.action_scale
+        t_des, j_des = task.temperature_target, task.potential_target
+        gain[2 * n] = 1.0 / t_des
+        gain[2 * n + 1 : 2 * n + 3] = 1.0 / j_des
+        gain[2 * n + 3 : 3 * n + 5] = 1.0 / sc
+        gain[3 * n + 9 : 3 * n + 9 + m * n] = 1.0 / self.length_scale
+        gain[3 * n + 9 + m * n :] = 1.0 / self.speed_scale
+        self._obs_gain = gain
+        self._command_scale = (
+            self.action_scale if self.action_mode == "virtual" else self.residual_scale
+        )
+        self._controller = ActionController(task.gains, self.action_mode, n + 2)
+        self._model = CachingSwarmModel(task.params)
+        # episode state
+        self._reference = CachingReference(
+            task.make_reference(task.temperature_target, task.potential_target)
+        )
+        self._targets = (task.temperature_target, task.potential_target)
+        self._ev: SwarmEvaluation | None = None
+        self._ref: ReferenceSample | None = None
+        self._x = np.zeros((m, n))
+        self._v = np.zeros((m, n))
+        self._t = 0.0
+        self._e = np.zeros(n)  # center error at the current state, m
+        self._e2 = 0.0  # its squared norm, m^2
+        self._min_dist = math.inf
+        self._obs: np.ndarray | None = None
+        self._failed = False  # the plant failed (non-finite / coincident): reset needed
+        self._trail: list[np.ndarray] = []
+
+    # ------------------------------------------------------------------ plant hooks
+    def _plant_reset(self, x: np.ndarray, v: np.ndarray, reference: Reference) -> None:
+        raise NotImplementedError
+
+    def _plant_step(self) -> PlantStep:
+        raise NotImplementedError
+
+    def _plant_state(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """(x, v, t) the next control step evaluates at."""
+        raise NotImplementedError
+
+    def _plant_close(self) -> None:
+        raise NotImplementedError
+
+    def _render_frame(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _min_distance(self, x: np.ndarray) -> float:
+        """Smallest pairwise member distance, m (robots: their base positions)."""
+        # Gram form: one (M, M) product, no (M, M, n) temporary (scipy's pdist costs more
+        # in call overhead than this at M = 6)
+        g = x @ x.T
+        sq = g.diagonal()
+        d2 = sq[:, None] + sq[None, :] - 2.0 * g
+        d2.flat[:: len(x) + 1] = np.inf
+        return math.sqrt(max(float(d2.min()), 0.0))
+
+    # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def _weights(given: Mapping[str, float] | None) -> dict[str, float]:
+        weights = dict(DEFAULT_REWARD_WEIGHTS)
+        if given is None:
+            return weights
+        if not isinstance(given, Mapping):
+            raise ValueError(f"reward_weights must be a mapping, got {type(given).__name__}")
+        unknown = sorted(set(given) - set(weights))
+        if unknown:
+            raise ValueError(
+                f"reward_weights has unknown key(s) {unknown}; valid keys are {sorted(weights)}"
+            )
+        for key, val in given.items():
+            weights[key] = positive(f"reward_weights[{key!r}]", val, allow_zero=True)
+        return weights
+
+    def _observation_names(self) -> list[str]:
+        n, m = self.dim, self.num_members
+        axes = [f"x{k}" for k in range(n)]
+        names = [f"center_error_{a}" for a in axes]
+        names += [f"center_error_rate_{a}" for a in axes]
+        names += ["temperature_error", "potential_error", "potential_rate_error"]
+        names += [f"ref_center_accel_{a}" for a in axes]
+        names += ["ref_temperature_rate", "ref_potential_accel"]
+        names += ["phase_cos", "phase_sin", "episode_time", "bound_inverse"]
+        names += [f"member{i}_rel_position_{a}" for i in range(m) for a in axes]
+        names += [f"member{i}_rel_velocity_{a}" for i in range(m) for a in axes]
+        return names
+
+    def _bound_at(self, t: float) -> float | None:
+        return None if self.task.bounds is None else self.task.bounds(t)
+
+    def _observe(self) -> np.ndarray:
+        """Observation at the current state (see the class docstrings for the layout)."""
+        ev, ref = self._ev, self._ref
+        assert ev is not None and ref is not None
+        out = ev.outputs
+        n, mn = self.dim, self.num_members * self.dim
+        obs = np.empty(self._obs_gain.shape[0])  # raw values, scaled by _obs_gain below
+        obs[:n] = self._e
+        obs[n : 2 * n] = out.center_velocity - ref.center_rate
+        obs[2 * n] = out.temperature - ref.temperature
+        obs[2 * n + 1] = out.potential - ref.potential
+        obs[2 * n + 2] = out.potential_rate - ref.potential_rate
+        obs[2 * n + 3 : 3 * n + 3] = ref.center_accel
+        obs[3 * n + 3] = ref.temperature_rate
+        obs[3 * n + 4] = ref.potential_accel
+        phase = self.task.phase_rate * self._t
+        obs[3 * n + 5] = math.cos(phase)
+        obs[3 * n + 6] = math.sin(phase)
+        obs[3 * n + 7] = self._t / EPISODE_SECONDS
+        bound = self._bound_at(self._t)
+        obs[3 * n + 8] = 0.0 if bound is None else BOUND_REF / bound
+        k = 3 * n + 9
+        np.subtract(self._x, out.center, out=obs[k : k + mn].reshape(self._x.shape))
+        np.subtract(self._v, out.center_velocity, out=obs[k + mn :].reshape(self._v.shape))
+        obs *= self._obs_gain
+        if not np.isfinite(obs).all():
+            # a state the env is about to terminate on must still observe finitely
+            np.nan_to_num(obs, copy=False, nan=0.0, posinf=OBS_CLIP, neginf=-OBS_CLIP)
+        np.maximum(obs, -OBS_CLIP, out=obs)
+        return np.minimum(obs, OBS_CLIP, out=np.empty(obs.shape, np.float32))
+
+    def _sync_state(self) -> bool:
+        """Read the plant state, evaluate the model there and sample the reference.
+
+        Returns False (and keeps the last state) if the state or its evaluation is not
+        finite: the allocation would reject a non-finite B, and the model is undefined.
+        """
+        x, v, t = self._plant_state()
+        if not math.isfinite(float(x.sum()) + float(v.sum())):
+            return False
+        ev = self._model.evaluate(x, v)  # may raise CoincidentMembersError: assign after
+        if not math.isfinite(float(ev.drift.sum()) + float(ev.effectiveness.sum())):
+            return False
+        ref = self._reference.sample(t)
+        self._x, self._v, self._t, self._ev, self._ref = x, v, t, ev, ref
+        e = ev.outputs.center - ref.center
+        self._e, self._e2 = e, float(e @ e)
+        self._min_dist = self._min_distance(x)
+        return True
+
+    def _state_info(self) -> dict[str, Any]:
+        ev = self._ev
+        assert ev is not None
+        out = ev.outputs
+        bound = self._bound_at(self._t)
+        return {
+            "t": self._t,
+            "temperature": float(out.temperature),
+            "potential": float(out.potential),
+            "center_error": math.sqrt(self._e2),
+            "min_distance": self._min_dist,
+            "bound": math.inf if bound is None else float(bound),
+        }
+
+    # ------------------------------------------------------------------ privileged API
+    def expert_nu(self) -> np.ndarray:
+        """The sliding controller's ``nu`` at the current state (privileged; see ExpertPolicy).
+
+        Returns
+        -------
+        (n + 2,) array
+            (center accel m/s^2, T rate 1/s, J second derivative), what the scenario's
+            own controller would ask at this control tick.
+        """
+        if self._ev is None or self._ref is None:
+            raise RuntimeError("call reset() before expert_nu()")
+        return self._controller.base.compute(self._ev, self._ref).nu
+
+    # ------------------------------------------------------------------ gym API
+    def _check_options(self, options: Mapping[str, Any] | None) -> dict[str, Any]:
+        opts = dict(options or {})
+        check_options("reset", opts, ["x", "v", "temperature_target", "potential_target"])
+        shape = (self.num_members, self.dim)
+        for key in ("x", "v"):
+            if key in opts:
+                try:
+                    arr = np.array(opts[key], dtype=float)
+                except (TypeError, ValueError):
+                    raise ValueError(f"options[{key!r}] must be a numeric {shape} array") from None
+                if arr.shape != shape:
+                    raise ValueError(
+                        f"options[{key!r}] must have shape {shape} (num_members, dim), "
+                        f"got {arr.shape}"
+                    )
+                if not np.all(np.isfinite(arr)):
+                    raise ValueError(f"options[{key!r}] must be finite, got {arr.tolist()}")
+                opts[key] = arr
+        for key in ("temperature_target", "potential_target"):
+            if key in opts:
+                opts[key] = positive(f"options[{key!r}]", opts[key])
+        return opts
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode; see the class docstring for the options."""
+        super().reset(seed=seed)
+        self._obs = None  # a failed reset leaves no episode to step
+        opts = self._check_options(options)
+        if "x" in opts and "v" in opts:
+            x0, v0 = opts["x"], opts["v"]
+        else:
+            x0, v0 = self.task.initial_state(self.np_random)
+            x0 = opts.get("x", x0)
+            v0 = opts.get("v", v0)
+        t_des = opts.get("temperature_target", self.task.temperature_target)
+        j_des = opts.get("potential_target", self.task.potential_target)
+        self._targets = (t_des, j_des)
+        self._reference = CachingReference(self.task.make_reference(t_des, j_des))
+        self._controller.command[:] = 0.0
+        self._plant_reset(x0, v0, self._reference)
+        with np.errstate(over="ignore", invalid="ignore"):  # huge options: raise below
+            ok = self._sync_state()
+        if not ok:
+            raise ValueError(
+                "the initial state (options 'x', 'v') gives a non-finite swarm model "
+                "evaluation; use finite states of moderate size"
+            )
+        self._failed = False
+        self._obs = self._observe()
+        self._trail = [self._ev.outputs.center.copy()] if self.render_mode else []
+        return self._obs.copy(), self._state_info()
+
+    def _action_to_command(self, action: Any) -> np.ndarray:
+        shape = self.action_space.shape
+        if isinstance(action, np.ndarray) and action.shape == shape:
+            a = action.astype(np.float64)  # fast path: the usual float32 (n + 2,) array
+        else:
+            try:
+                a = np.array(action, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"action must be a numeric array, got {action!r}") from None
+            if a.shape != shape:
+                if a.size != shape[0]:
+                    raise ValueError(f"action must have shape {shape}, got {a.shape}")
+                a = a.reshape(shape)
+        if not np.isfinite(a).all():
+            bad = np.flatnonzero(~np.isfinite(a))
+            raise ValueError(
+                f"action must be finite; got {a[bad].tolist()} at index {bad.tolist()} "
+                f"(allowed: finite values, clipped to [-1, 1])"
+            )
+        # out-of-range actions are clipped (documented)
+        np.minimum(np.maximum(a, -1.0, out=a), 1.0, out=a)
+        return np.multiply(self._command_scale, a, out=a)
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Advance one control tick (1/60 s); see the class docstring."""
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        if self._failed:
+            raise RuntimeError(
+                "the episode ended on a non-finite or coincident state; call reset()"
+            )
+        self._controller.command[:] = self._action_to_command(action)
+        w = self.reward_weights
+        reason: str | None = None
+        plant: PlantStep | None = None
+        try:
+            # overflow in a diverging state is detected below, not warned about
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                plant = self._plant_step()
+                if not self._sync_state():
+                    reason = "non_finite"
+        except CoincidentMembersError:
+            reason = "coincident"
+        except FloatingPointError:
+            reason = "non_finite"
+        self._failed = reason is not None
+
+        terms = dict.fromkeys(w, 0.0)
+        info = self._state_info()  # after a failure: the last finite state
+        if reason is None:
+            ev = self._ev
+            assert ev is not None
+            out = ev.outputs
+            t_des, j_des = self._targets
+            terms["center"] = -w["center"] * self._e2
+            terms["temperature"] = -w["temperature"] * (out.temperature - t_des) ** 2
+            terms["potential"] = -w["potential"] * ((out.potential - j_des) / j_des) ** 2
+            if self._min_dist < self.collision_distance:
+                reason = "collision"
+            else:
+                far = self._x - self._ref.center
+                if float(np.einsum("ij,ij->i", far, far).max()) > self.arena_radius**2:
+                    reason = "escape"
+            self._obs = self._observe()
+        if plant is not None:
+            u = plant.u
+            effort = float(np.einsum("ij,ij->", u, u))
+            max_u = float(np.abs(u).max())
+            saturated = plant.bound is not None and max_u >= plant.bound * (1.0 - 1e-9)
+            infeasible = not plant.allocation.feasible
+            terms["effort"] = -w["effort"] * effort
+            terms["saturation"] = -w["saturation"] * float(saturated)
+            terms["infeasible"] = -w["infeasible"] * float(infeasible)
+            min_bound: float | None = None
+            if self.compute_min_bound:
+                min_bound = float(min_feasible_bound(plant.effectiveness, plant.nu))
+            info["nu"] = plant.nu.copy()
+            info["allocation_status"] = plant.allocation.status
+            info["feasible"] = bool(plant.allocation.feasible)
+            info["allocation_residual"] = float(plant.allocation.residual)
+            info["min_feasible_bound"] = min_bound
+            info["max_abs_u"] = max_u
+            info["u_effort"] = effort
+            info["saturated"] = bool(saturated)
+            info["infeasible"] = bool(infeasible)
+            info.update(plant.extra)
+        else:  # failed inside the plant: nothing was applied
+            info["nu"] = self._controller.command.copy()
+            info["allocation_status"] = "none"
+            info["feasible"] = False
+            info["allocation_residual"] = 0.0
+            info["min_feasible_bound"] = None
+            info["max_abs_u"] = 0.0
+            info["u_effort"] = 0.0
+            info["saturated"] = False
+            info["infeasible"] = False
+            info.update(self._failed_extra())
+        terminated = reason is not None
+        if terminated:
+            terms["termination"] = -w["termination"]
+        reward = sum(terms.values())
+        info["collision"] = reason == "collision"
+        info["escaped"] = reason == "escape"
+        info["termination"] = reason
+        info["reward_terms"] = terms
+        if self.render_mode and not self._failed:
+            self._trail.append(self._ev.outputs.center.copy())
+            del self._trail[: -4 * CONTROL_HZ]  # the last 4 s of the center's path
+        assert self._obs is not None
+        return self._obs.copy(), float(reward), terminated, False, info
+
+    def _failed_extra(self) -> dict[str, Any]:
+        """Plant-specific info entries when the plant step failed (same keys as ``extra``)."""
+        return {}
+
+    def render(self) -> np.ndarray | None:
+        """RGB frame (H, W, 3) uint8 of the current state, or None without a render mode."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array'")
+            return None
+        if self._obs is None:
+            raise RuntimeError("call reset() before render()")
+        return self._render_frame()
+
+    def close(self) -> None:
+        """Release the plant's resources (safe to call more than once)."""
+        self._plant_close()

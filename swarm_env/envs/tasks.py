@@ -1,0 +1,188 @@
+"""The two tasks of the environments, built from the scenarios' own configurations.
+
+``circle``
+    :class:`~swarm_env.wmr.WmrConfig` (the ``wmr-circle`` run): center on
+    ``(5 cos t, 5 sin t)`` (first two axes), ``2 sin t`` N along x on every member,
+    QP allocation bounded by 25 N before 5 s and 17 N after, T_des = 1, J_des = 30
+    for six members.
+``regulation``
+    :class:`~swarm_env.scenarios.RegulationConfig` (the paper's first run): 20 members,
+    center held at the origin, T_des = 1, J_des = 200, unbounded pinv allocation, no
+    disturbance.
+
+Other member counts keep each member's share of the potential (``J_des`` scales with
+``M / M_paper``) and the density of the initial placement (its radius scales with
+``(M / M_paper)^(1/n)`` when M is larger); the action's J channel scales with J_des.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from ..params import SwarmParams
+from ..references import Circle, Constant, Reference
+from ..scenarios import RegulationConfig
+from ..simulation import initial_state
+from ..wmr import WmrConfig
+from .core import TaskSpec
+
+__all__ = [
+    "TASKS",
+    "CIRCLE_ACTION_SCALE",
+    "REGULATION_ACTION_SCALE",
+    "circle_task",
+    "regulation_task",
+]
+
+TASKS = ("circle", "regulation")
+
+#: Virtual input per unit action on the circle task: (center accel m/s^2 on every axis,
+#: T rate 1/s, J second derivative m^2/s^2 at J_des = 30). Measured with
+#: ``swarm_env.bench_env.expert_nu_percentiles`` over ten 30 s expert episodes (seeds
+#: 0-9): largest |nu| per channel (10.97, 9.14, 8.30, 106) on ``EnergeticSwarm-v0`` and
+#: (9.41, 8.13, 9.05, 70.0) on the point-mass env, rounded up, one scale for all center
+#: axes. The 99.5th percentile, (9.32, 6.76, 4.78, 86.3), was tried first: clipping the
+#: rare peaks (a close pass 25 s into seed 1 asks nu_T = 7 and nu_J = 130) let T overshoot
+#: to 2.5 and raised the expert's steady T error from 0.18 to 1.5 in virtual mode.
+CIRCLE_ACTION_SCALE = (12.0, 10.0, 120.0)
+#: The same for the regulation task at M = 20, J_des = 200 (point-mass env, seeds 0-9):
+#: largest |nu| (4.50, 4.63, 16.0, 911), rounded up.
+REGULATION_ACTION_SCALE = (5.0, 16.0, 1000.0)
+
+
+def _scale(values: tuple[float, float, float], dim: int, j_factor: float) -> np.ndarray:
+    center, temp, pot = values
+    return np.array([center] * dim + [temp, pot * j_factor])
+
+
+def _spread(radius: float, ratio: float, num_members: int, dim: int, min_distance: float) -> float:
+    """Initial placement radius: the paper's, grown to keep the density for larger M,
+    and at least large enough that the members fill under 30 % of the ball (so the
+    rejection sampling of ``initial_state`` finds room, e.g. in 1-D)."""
+    packing = 0.5 * min_distance * (num_members / 0.3) ** (1.0 / dim)
+    return max(radius * max(1.0, ratio) ** (1.0 / dim), packing)
+
+
+def _params(base: SwarmParams, num_members: int, dim: int) -> SwarmParams:
+    params = base.with_members(num_members)
+    if params.dim != dim:
+        params = dataclasses.replace(params, dim=dim)
+    return params
+
+
+def circle_task(config: Any = None, *, num_members: int | None = None, dim: int = 2) -> TaskSpec:
+    """The ``wmr-circle`` task.
+
+    Parameters
+    ----------
+    config : WmrConfig, optional
+        Default ``WmrConfig()``; its seed, duration and loop fields are not used here.
+    num_members : int, optional
+        M >= 2 (default ``config.num_members``, 6).
+    dim : int
+        n >= 2; the circle lies in the first two axes.
+    """
+    config = WmrConfig() if config is None else config
+    m0 = config.num_members
+    m = m0 if num_members is None else num_members
+    if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim < 2:
+        raise ValueError(
+            f"dim must be an integer >= 2 for task='circle' (a planar circle), got {dim!r}"
+        )
+    dim = int(dim)
+    params = _params(config.params, m, dim)
+    ratio = m / m0
+    t_des = config.temperature_target
+    j_des = config.potential_target * ratio
+    radius, rate = config.radius, config.angular_rate
+    circle = Circle(radius, rate, dim=dim)
+    direction = tuple(config.disturbance.direction) + (0.0,) * (dim - 2)
+    disturbance = dataclasses.replace(config.disturbance, direction=direction[:dim])
+
+    def make_reference(temperature: float, potential: float) -> Reference:
+        return Reference(circle, Constant(float(temperature)), Constant(float(potential)))
+
+    if m == m0 and dim == 2:
+        init = config.initial_state  # exactly the wmr-circle run's draw
+    else:
+        spread = _spread(3.0, ratio, m, dim, 1.0)
+
+        def init(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+            pos, vel, _ = circle(0.0)
+            return initial_state(
+                m, dim, rng, radius=spread, min_distance=1.0, center=pos, velocity=vel
+            )
+
+    angles = np.linspace(0.0, 2.0 * math.pi, 121)
+    path = np.stack((radius * np.cos(angles), radius * np.sin(angles)), axis=1)
+    length = math.sqrt(2.0 * j_des / float(params.potential_weights.sum()))
+    return TaskSpec(
+        name="circle",
+        params=params,
+        gains=config.gains,
+        make_reference=make_reference,
+        initial_state=init,
+        disturbance=disturbance,
+        bounds=config.bounds,
+        temperature_target=t_des,
+        potential_target=j_des,
+        action_scale=_scale(CIRCLE_ACTION_SCALE, dim, ratio),
+        phase_rate=rate,
+        path=path,
+        view_radius=radius + max(4.5, 1.5 * length),
+    )
+
+
+def regulation_task(
+    config: RegulationConfig | None = None, *, num_members: int | None = None, dim: int = 2
+) -> TaskSpec:
+    """The paper's regulation task (``config`` defaults to ``RegulationConfig()``).
+
+    Parameters
+    ----------
+    config : RegulationConfig, optional
+        Its ``dt`` and ``duration`` are not used (the env runs at 60 Hz).
+    num_members : int, optional
+        M >= 2 (default ``config.num_members``, 20).
+    dim : int
+        n >= 1.
+    """
+    config = RegulationConfig() if config is None else config
+    m0 = config.num_members
+    m = m0 if num_members is None else num_members
+    if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim < 1:
+        raise ValueError(f"dim must be an integer >= 1, got {dim!r}")
+    dim = int(dim)
+    params = _params(config.params, m, dim)
+    ratio = m / m0
+    j_des = config.potential_target * ratio
+
+    def make_reference(temperature: float, potential: float) -> Reference:
+        return Reference.regulation(float(temperature), float(potential), dim)
+
+    spread = 3.0 if (m == m0 and dim == 2) else _spread(3.0, ratio, m, dim, 0.5)
+
+    def init(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        # run_regulation's draw (3 m ball, 0.5 m apart, N(0, 1) velocities) at M = 20
+        return initial_state(m, dim, rng, radius=spread)
+
+    length = math.sqrt(2.0 * j_des / float(params.potential_weights.sum()))
+    return TaskSpec(
+        name="regulation",
+        params=params,
+        gains=config.gains,
+        make_reference=make_reference,
+        initial_state=init,
+        disturbance=None,
+        bounds=None,
+        temperature_target=config.temperature_target,
+        potential_target=j_des,
+        action_scale=_scale(REGULATION_ACTION_SCALE, dim, ratio),
+        phase_rate=1.0,
+        path=None,
+        view_radius=3.0 * length,
+    )
