@@ -61,12 +61,14 @@ class SwarmEvaluation:
     interaction : (M, n) array, u_in of eq. (3)
     drift : (n + 2,) array, [xbar'', T', J''] at u = 0, d = 0
     effectiveness : (n + 2, n M) array, B of eq. (30)
+    min_distance : float, smallest distance between two members, m
     """
 
     outputs: SwarmOutputs
     interaction: np.ndarray
     drift: np.ndarray
     effectiveness: np.ndarray
+    min_distance: float
 
 
 class SwarmModel:
@@ -124,11 +126,17 @@ class SwarmModel:
         -------
         (M, n) array, N (per unit input gain)
         """
-        x = self._check_state("x", x)
+        return self._interaction(self._check_state("x", x))[0]
+
+    def _interaction(self, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """u_in and the smallest pair distance (m) at ``x`` (validated (M, n))."""
         diff = x[:, None, :] - x[None, :, :]
         r2 = np.einsum("ijk,ijk->ij", diff, diff)
-        r2.flat[:: self.num_members + 1] = 1.0  # the diagonal's diff is zero; avoid 0/0
-        if not r2.min() > 0.0:  # also False for NaN
+        # an infinite self-distance gives a zero self-coefficient and leaves the minimum
+        # to the pairs
+        r2.flat[:: self.num_members + 1] = np.inf
+        r2_min = r2.min()
+        if not r2_min > 0.0:  # also False for NaN
             if not np.all(np.isfinite(x)):
                 raise ValueError(f"x must be finite, got non-finite positions {x.tolist()}")
             i, j = np.argwhere((r2 <= 0.0) & self._offdiag)[0]
@@ -138,9 +146,8 @@ class SwarmModel:
             )
         r = np.sqrt(r2)
         coef = self.params.repulsion / r2 - self.params.attraction / r
-        coef.flat[:: self.num_members + 1] = 0.0
         # sum_j c_ij (x_i - x_j) = x_i sum_j c_ij - (c x)_i, no (M, M, n) product needed
-        return x * coef.sum(axis=1)[:, None] - coef @ x
+        return x * coef.sum(axis=1)[:, None] - coef @ x, float(np.sqrt(r2_min))
 
     def acceleration(
         self,
@@ -226,10 +233,10 @@ class SwarmModel:
         x = self._check_state("x", x)
         v = self._check_state("v", v)
         out, dx, dv = self._outputs(x, v)
-        u_in = self.interaction(x)
+        u_in, min_distance = self._interaction(x)
         lmap = self._output_map(v, out, dx)
         acc_free = self.gain[:, None] * u_in - self.damping_rate[:, None] * v
         drift = lmap @ acc_free.reshape(-1)
         drift[-1] += float(self.alpha @ np.einsum("ij,ij->i", dv, dv))
         effectiveness = lmap * np.repeat(self.gain, self.dim)[None, :]
-        return SwarmEvaluation(out, u_in, drift, effectiveness)
+        return SwarmEvaluation(out, u_in, drift, effectiveness, min_distance)

@@ -411,16 +411,6 @@ class SwarmEnvBase(gym.Env):
     def _render_frame(self) -> np.ndarray:
         raise NotImplementedError
 
-    def _min_distance(self, x: np.ndarray) -> float:
-        """Smallest pairwise member distance, m (robots: their base positions)."""
-        # Gram form: one (M, M) product, no (M, M, n) temporary (scipy's pdist costs more
-        # in call overhead than this at M = 6)
-        g = x @ x.T
-        sq = g.diagonal()
-        d2 = sq[:, None] + sq[None, :] - 2.0 * g
-        d2.flat[:: len(x) + 1] = np.inf
-        return math.sqrt(max(float(d2.min()), 0.0))
-
     # ------------------------------------------------------------------ helpers
     @staticmethod
     def _weights(given: Mapping[str, float] | None) -> dict[str, float]:
@@ -501,7 +491,7 @@ class SwarmEnvBase(gym.Env):
         self._x, self._v, self._t, self._ev, self._ref = x, v, t, ev, ref
         e = ev.outputs.center - ref.center
         self._e, self._e2 = e, float(e @ e)
-        self._min_dist = self._min_distance(x)
+        self._min_dist = ev.min_distance  # pair distances come with the interaction
         return True
 
     def _state_info(self) -> dict[str, Any]:
