@@ -3,8 +3,12 @@
     energetic-swarm run regulation --out DIR      # Fig. 2
     energetic-swarm run wmr-circle --out DIR      # Figs. 3-4 with PyBullet robots and video
     energetic-swarm bench [allocation|model|robots|env|all]
+    energetic-swarm envelope | envelope-check             # Fig. 1, fits (37)/(40)
+    energetic-swarm train | compare | grid | sbs-video    # RL baselines
 
-Each subcommand lives in the module that owns the work; this file only parses.
+Each subcommand lives in the module that owns the work (``envelope_cli``,
+``agents.cli``); those register their own parsers and import heavy libraries only
+when their command runs.
 """
 
 from __future__ import annotations
@@ -13,6 +17,9 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+
+from . import envelope_cli
+from .agents import cli as agents_cli
 
 __all__ = ["main", "build_parser"]
 
@@ -134,27 +141,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="fewer repeats")
     bench.set_defaults(func=_cmd_bench)
 
-    for register in _extra_commands():
-        register(sub)
+    envelope_cli.register(sub)
+    agents_cli.register(sub)
     return parser
-
-
-def _extra_commands():
-    """Subcommands owned by other modules (RL, envelope); each is optional."""
-    out = []
-    try:
-        from .envelope_cli import register as envelope_register
-
-        out.append(envelope_register)
-    except ImportError:
-        pass
-    try:
-        from .agents.cli import register as agents_register
-
-        out.append(agents_register)
-    except ImportError:
-        pass
-    return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:

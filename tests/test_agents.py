@@ -1,0 +1,627 @@
+"""RL baselines (swarm_env.agents): configs, training, paired comparison, transfer, grids, video."""
+
+from __future__ import annotations
+
+import csv
+import inspect
+import json
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_env.agents.config import ALGO_KEYS, ALGOS, ENV_IDS, ConfigError, load_config
+from swarm_env.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+POINT = "EnergeticSwarmPointMass-v0"
+ROBOT = "EnergeticSwarm-v0"
+#: a PPO that trains in seconds (the packaged budget is for docs/rl.md)
+TINY = [
+    "n_steps=64",
+    "batch_size=64",
+    "n_epochs=2",
+    "eval_freq=128",
+    "n_eval_episodes=1",
+    "eval_max_episode_steps=60",
+    "checkpoint_freq=128",
+]
+
+
+def run_cli(*argv: str) -> int:
+    return main([str(a) for a in argv])
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+# ----------------------------------------------------------------------------- fixtures
+
+
+@pytest.fixture(scope="module")
+def pm_run(tmp_path_factory) -> Path:
+    """A PPO trained for 256 steps on the point-mass env (2 SubprocVecEnv workers)."""
+    out = tmp_path_factory.mktemp("ppo-pm")
+    rc = run_cli(
+        "train",
+        "--algo",
+        "ppo",
+        "--env",
+        POINT,
+        "--steps",
+        256,
+        "--seed",
+        0,
+        "--out",
+        out,
+        "--n-envs",
+        2,
+        "--quiet",
+        "--hyperparams",
+        *TINY,
+    )
+    assert rc == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def robot_run(tmp_path_factory) -> Path:
+    """A PPO trained for 128 steps on the robot env (one DummyVecEnv env)."""
+    out = tmp_path_factory.mktemp("ppo-robot")
+    rc = run_cli(
+        "train",
+        "--env",
+        ROBOT,
+        "--steps",
+        128,
+        "--out",
+        out,
+        "--n-envs",
+        1,
+        "--quiet",
+        "--hyperparams",
+        *TINY,
+    )
+    assert rc == 0
+    return out
+
+
+# ----------------------------------------------------------------------------- configs
+
+
+def test_packaged_configs_load_for_every_algo_env_and_mode():
+    from stable_baselines3 import PPO, SAC
+
+    for algo in ALGOS:
+        for env_id in ENV_IDS:
+            for mode in ("virtual", "residual"):
+                cfg = load_config(algo, env_id, mode)
+                assert cfg.run["n_timesteps"] > 0 and cfg.run["n_envs"] >= 1
+    pm = load_config("ppo", POINT, "residual")
+    assert pm.hyperparams["policy_kwargs"]["log_std_init"] == -2.0  # the mode override
+    assert load_config("ppo", POINT, "virtual").hyperparams["policy_kwargs"]["log_std_init"] == -1
+    # every key the schema accepts is a real constructor argument of the SB3 class
+    for algo, cls in (("ppo", PPO), ("sac", SAC)):
+        params = set(inspect.signature(cls.__init__).parameters)
+        assert set(ALGO_KEYS[algo]) <= params, set(ALGO_KEYS[algo]) - params
+
+
+@pytest.mark.parametrize(
+    ("yaml_text", "needle"),
+    [
+        ("n_step: 64", "unknown key(s) ['n_step']"),
+        ("n_steps: abc", "n_steps must be an integer >= 2, got 'abc'"),
+        ("learning_rate: 3e-4", "PyYAML reads 3e-4 as a string"),
+        ("gamma: 1.5", "gamma must be a real number in (0.0, 1.0]"),
+        ("use_sde: 1", "use_sde must be true or false"),
+        ("policy_kwargs: {net_arch: 64}", "net_arch must be a non-empty list"),
+        ("policy_kwargs: {activation: relu}", "unknown key(s) ['activation']"),
+        ("normalize: {norm_obs: yes, clip: 5}", "unknown key(s) ['clip']"),
+        ("env_kwargs: {action_mode: residual}", "must not set action_mode"),
+        ("n_steps: 32\n  batch_size: 64", "exceeds the rollout size"),
+    ],
+)
+def test_malformed_config_fails_before_training(tmp_path, capsys, yaml_text, needle):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(f"{POINT}:\n  {yaml_text}\n")
+    out = tmp_path / "run"
+    t0 = time.perf_counter()
+    rc = run_cli("train", "--env", POINT, "--out", out, "--config", cfg, "--quiet")
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert needle in err, err
+    assert not out.exists()  # nothing built, nothing written
+    assert time.perf_counter() - t0 < 5.0
+
+
+def test_config_file_errors_name_the_problem(tmp_path):
+    with pytest.raises(ConfigError, match="config file not found"):
+        load_config("ppo", POINT, path=tmp_path / "none.yaml")
+    other = tmp_path / "other.yaml"
+    other.write_text("SomethingElse-v0:\n  n_envs: 1\n")
+    with pytest.raises(ConfigError, match=r"no section for env id 'EnergeticSwarmPointMass-v0'"):
+        load_config("ppo", POINT, path=other)
+    with pytest.raises(ConfigError, match=r"override: unknown key\(s\) \['n_stepz'\]"):
+        load_config("ppo", POINT, overrides={"n_stepz": 3})
+    with pytest.raises(ConfigError, match="unknown key.*ent_coef.*for sac|target_kl"):
+        load_config("sac", POINT, overrides={"target_kl": 0.1})
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--algo", "dqn"], "unknown algorithm 'dqn'; allowed: ['ppo', 'sac']"),
+        (["--env", "CartPole-v1"], "unknown env id 'CartPole-v1'; allowed:"),
+        (["--action-mode", "direct"], "unknown action mode 'direct'"),
+        (["--hyperparams", "n_steps"], "must look like key=value"),
+    ],
+)
+def test_bad_train_arguments_fail_at_once(tmp_path, capsys, argv, needle):
+    out = tmp_path / "run"
+    rc = run_cli("train", "--out", out, "--quiet", *argv)
+    assert rc == 2
+    assert needle in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_bad_env_kwargs_fail_before_training(tmp_path, capsys):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"{POINT}:\n  env_kwargs: {{arena_radius: -1.0}}\n")
+    rc = run_cli("train", "--env", POINT, "--out", tmp_path / "r", "--config", cfg, "--quiet")
+    assert rc == 2
+    assert "arena_radius" in capsys.readouterr().err
+
+
+def test_agents_import_neither_sb3_nor_torch():
+    code = (
+        "import sys, argparse\n"
+        "import swarm_env.agents, swarm_env.agents.cli, swarm_env.agents.evaluate\n"
+        "import swarm_env.agents.grid, swarm_env.agents.sbs, swarm_env.agents.policies\n"
+        "p = argparse.ArgumentParser(); swarm_env.agents.cli.register(p.add_subparsers())\n"
+        "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('torch', "
+        "'stable_baselines3'))\n"
+        "assert not bad, bad[:5]\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+# ----------------------------------------------------------------------------- policies
+
+
+def test_bad_compare_arguments_fail_at_once(tmp_path, capsys):
+    base = ["compare", "--env", POINT, "--episodes", 1, "--out", tmp_path / "c", "--quiet"]
+    assert run_cli(*base, "--policies", "expert,nope") == 2
+    assert "unknown policy 'nope'; allowed: ['expert', 'zero', 'random']" in capsys.readouterr().err
+    assert run_cli(*base, "--policies", f"expert,{tmp_path / 'missing.zip'}") == 2
+    assert "model file not found" in capsys.readouterr().err
+    assert run_cli(*base, "--policies", "zero@direct") == 2
+    assert "unknown action mode 'direct'" in capsys.readouterr().err
+    assert run_cli(*base[:2], "Nope-v0", *base[3:], "--policies", "expert") == 2
+    assert "unknown env id 'Nope-v0'" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
+
+
+def test_policy_labels_and_modes():
+    from swarm_env.agents.policies import parse_policies
+
+    specs = parse_policies("expert,zero,random,zero@residual,expert@virtual")
+    assert [(s.label, s.action_mode) for s in specs] == [
+        ("expert", "residual"),
+        ("zero", "virtual"),
+        ("random", "virtual"),
+        ("zero@residual", "residual"),
+        ("expert@virtual", "virtual"),
+    ]
+    with pytest.raises(ValueError, match="more than once"):
+        parse_policies("zero,zero")
+
+
+def test_model_action_mode_must_match(pm_run):
+    from swarm_env.agents.envs import make_env
+    from swarm_env.agents.policies import make_agent, parse_policies
+
+    model = pm_run / "best_model.zip"
+    with pytest.raises(ValueError, match="trained with action_mode='virtual'.*'residual'"):
+        parse_policies(f"{model}@residual")
+    with pytest.raises(ValueError, match="trained with action_mode='virtual'"):
+        parse_policies([str(model)], default_mode="residual")
+    (spec,) = parse_policies([str(model)])
+    assert spec.action_mode == "virtual" and spec.label == "PPO-virtual"
+    agent = make_agent(spec)
+    env = make_env(POINT, "residual")
+    with pytest.raises(ValueError, match="evaluate it with action_mode='virtual'"):
+        agent.start(env, 0)
+    env.close()
+
+
+def test_transfer_space_check_fails_clearly(pm_run):
+    from swarm_env.agents.envs import check_compatible, env_signature, make_env
+    from swarm_env.agents.policies import read_model_meta
+
+    meta = read_model_meta(pm_run / "model.zip")
+    robot = make_env(ROBOT, "virtual")
+    check_compatible(meta["signature"], robot)  # the default circle task transfers
+    assert env_signature(robot)["observation_names"] == meta["signature"]["observation_names"]
+    robot.close()
+    big = make_env(POINT, "virtual", env_kwargs={"num_members": 8})
+    with pytest.raises(ValueError, match=r"observation shape \(39,\).*\(47,\).*8 members"):
+        check_compatible(meta["signature"], big, what="model")
+    big.close()
+    reg = make_env(POINT, "virtual", env_kwargs={"task": "regulation", "num_members": 6})
+    with pytest.raises(ValueError, match="action_scale"):
+        check_compatible(meta["signature"], reg, what="model")
+    reg.close()
+
+
+# ----------------------------------------------------------------------------- train + compare
+
+
+def test_train_outputs(pm_run):
+    summary = json.loads((pm_run / "train.json").read_text())
+    for name in ("model.zip", "vecnormalize.pkl", "best_model.zip", "best_vecnormalize.pkl"):
+        assert (pm_run / name).is_file(), name
+    assert list((pm_run / "tb").rglob("events.out.tfevents.*"))
+    assert list((pm_run / "checkpoints").glob("model_*_steps.zip"))
+    assert list((pm_run / "checkpoints").glob("model_vecnormalize_*_steps.pkl"))
+    assert summary["algo"] == "ppo" and summary["action_mode"] == "virtual"
+    assert summary["n_envs"] == 2 and summary["vec_env"] == "SubprocVecEnv"
+    assert summary["num_timesteps"] >= 256 and summary["wall_time_s"] > 0
+    assert summary["config"]["hyperparams"]["n_steps"] == 64
+    assert summary["config"]["run"]["training_wrapper"]["alive_bonus"] == 5.0
+    hist = summary["training_history"]
+    assert hist["timesteps"] and len(hist["ep_len_mean"]) == len(hist["timesteps"])
+    assert summary["normalize"]["norm_obs"] is True
+    assert summary["env_signature"]["observation_shape"] == [39]
+
+
+def test_compare_pairs_episodes_and_tables_come_from_rollouts(pm_run, tmp_path):
+    out = tmp_path / "cmp"
+    model = pm_run / "best_model.zip"
+    rc = run_cli(
+        "compare",
+        "--env",
+        POINT,
+        "--policies",
+        f"expert,zero,random,{model}",
+        "--episodes",
+        2,
+        "--seed",
+        5,
+        "--steps",
+        90,
+        "--out",
+        out,
+        "--quiet",
+    )
+    assert rc == 0
+    for name in ("comparison.md", "comparison.csv", "episodes.csv", "errors.png", "rollouts.npz"):
+        assert (out / name).is_file(), name
+    # paired: every policy's episode k has the same first observation, times and disturbance
+    data = np.load(out / "rollouts.npz")
+    labels = list(data["policies"])
+    assert labels == ["expert", "zero", "random", "PPO-virtual"]
+    for k in range(2):
+        obs0 = data[f"p0_e{k}_obs0"]
+        t = data[f"p0_e{k}_t"]
+        d = data[f"p0_e{k}_disturbance"]
+        assert len(t) == 90 and d.shape == (90, 6, 2)
+        assert np.allclose(d[:, 0, 0], 2.0 * np.sin(t), atol=1e-6)  # 2 sin t N along x
+        for i in range(1, 4):
+            n = len(data[f"p{i}_e{k}_t"])
+            assert np.array_equal(data[f"p{i}_e{k}_obs0"], obs0)
+            assert np.array_equal(data[f"p{i}_e{k}_t"], t[:n])
+            assert np.array_equal(data[f"p{i}_e{k}_disturbance"], d[:n])
+    assert not np.array_equal(data["p0_e0_obs0"], data["p0_e1_obs0"])  # seeds 5 and 6 differ
+    # the env resets with seed + k: episode 1 starts where reset(seed=6) starts
+    from swarm_env.agents.envs import make_env
+
+    env = make_env(POINT, "virtual")
+    assert np.array_equal(env.reset(seed=6)[0], data["p1_e1_obs0"])
+    env.close()
+    # the table's numbers are the mean and Student-t CI of the per-episode rows
+    episodes = read_csv(out / "episodes.csv")
+    table = {r["policy"]: r for r in read_csv(out / "comparison.csv")}
+    assert set(table) == set(labels)
+    from scipy import stats
+
+    for policy in labels:
+        for key in ("return", "center_rmse", "effort"):
+            vals = [float(r[key]) for r in episodes if r["policy"] == policy]
+            assert len(vals) == 2
+            assert float(table[policy][f"{key}_mean"]) == pytest.approx(np.mean(vals), rel=1e-12)
+            ci = stats.t.ppf(0.975, 1) * np.std(vals, ddof=1) / math.sqrt(2)
+            assert float(table[policy][f"{key}_ci95"]) == pytest.approx(ci, rel=1e-9, abs=1e-12)
+    # ... and the per-episode rows are computed from the recorded series
+    ret = float(
+        next(r for r in episodes if r["policy"] == "zero" and r["episode"] == "1")["return"]
+    )
+    assert ret == pytest.approx(float(np.sum(data["p1_e1_reward"])), rel=1e-12)
+    ce = data["p0_e0_center_error"]
+    t = data["p0_e0_t"]
+    rmse = math.sqrt(float(np.mean(ce[t >= t[-1] / 2] ** 2)))
+    row = next(r for r in episodes if r["policy"] == "expert" and r["episode"] == "0")
+    assert float(row["center_rmse"]) == pytest.approx(rmse, rel=1e-12)
+    md = (out / "comparison.md").read_text()
+    assert "Student-t" in md and "| PPO-virtual | virtual |" in md
+    assert "Paired difference to the expert" in md
+
+
+def test_random_policy_has_its_own_rng():
+    from swarm_env.agents.envs import make_env
+    from swarm_env.agents.evaluate import run_episode
+    from swarm_env.agents.policies import make_agent, parse_policies
+
+    (spec,) = parse_policies("random")
+    env = make_env(POINT, "virtual", max_episode_steps=20)
+    a = run_episode(env, make_agent(spec), 3)
+    b = run_episode(env, make_agent(spec), 3)
+    c = run_episode(env, make_agent(spec), 4)
+    env.close()
+    assert np.array_equal(a.reward, b.reward)  # seeded: reproducible
+    assert not np.array_equal(a.reward, c.reward)
+    env_rng = np.random.default_rng(3)  # the env's own stream for seed 3
+    agent = make_agent(spec)
+    agent.start(env, 3)
+    assert not np.allclose(agent.act(None), env_rng.uniform(-1, 1, 4).astype(np.float32))
+
+
+@pytest.mark.slow
+def test_robot_smoke_train_and_transfer_table(pm_run, robot_run, tmp_path):
+    summary = json.loads((robot_run / "train.json").read_text())
+    assert summary["env_id"] == ROBOT and summary["vec_env"] == "DummyVecEnv"
+    out = tmp_path / "cmp"
+    rc = run_cli(
+        "compare",
+        "--env",
+        ROBOT,
+        "--policies",
+        f"expert,{robot_run / 'model.zip'},{pm_run / 'best_model.zip'}",
+        "--episodes",
+        2,
+        "--seed",
+        0,
+        "--steps",
+        40,
+        "--out",
+        out,
+        "--quiet",
+    )
+    assert rc == 0
+    rows = read_csv(out / "comparison.csv")
+    assert [r["policy"] for r in rows] == [
+        "expert",
+        f"PPO-virtual ({robot_run.name}/model)",
+        f"PPO-virtual ({pm_run.name}/best_model)",
+    ]
+    transfer = read_csv(out / "transfer.csv")
+    roles = [(r["policy"], r["role"], r["env_id"]) for r in transfer]
+    pm_label = f"PPO-virtual ({pm_run.name}/best_model)"
+    assert ("expert", "source", POINT) in roles and ("expert", "target", ROBOT) in roles
+    assert (pm_label, "source", POINT) in roles and (pm_label, "target", ROBOT) in roles
+    assert len(roles) == 4  # the robot-trained model is not a transfer
+    here = next(r for r in transfer if r["policy"] == pm_label and r["role"] == "target")
+    table = next(r for r in rows if r["policy"] == pm_label)
+    assert here["return_mean"] == table["return_mean"]
+    md = (out / "comparison.md").read_text()
+    assert "## Transfer" in md and f"| {pm_label} | {POINT} → {ROBOT} |" in md
+
+
+@pytest.mark.slow
+def test_expert_row_matches_run_wmr_circle(tmp_path):
+    from swarm_env.agents.evaluate import compare
+    from swarm_env.wmr import WmrConfig, run_wmr_circle
+
+    res = compare(ROBOT, "expert", tmp_path, episodes=1, seed=2, steps=300, plot=False)
+    mine = res.records["expert"][0].metrics
+    ref = run_wmr_circle(WmrConfig(seed=2, duration=5.0), None, video=None).metrics
+    for key, theirs in (
+        ("center_rmse", "center_rmse_steady"),
+        ("temperature_error", "temperature_steady_error"),
+        ("potential_error", "potential_steady_error"),
+        ("infeasible_steps", "allocation_infeasible_steps"),
+        ("collisions", "robot_collisions"),
+        ("steps", "steps"),
+    ):
+        assert mine[key] == pytest.approx(ref[theirs], rel=1e-9, abs=1e-12), key
+    row = res.rows[0]
+    assert row["center_rmse_mean"] == pytest.approx(ref["center_rmse_steady"], rel=1e-9)
+
+
+# ----------------------------------------------------------------------------- grid
+
+
+def _grid_config(tmp_path: Path) -> Path:
+    """A section valid for PPO and SAC; the residual runs get an env keyword the env rejects."""
+    cfg = tmp_path / "grid.yaml"
+    cfg.write_text(
+        f"{POINT}:\n"
+        "  eval_freq: 64\n  n_eval_episodes: 1\n  eval_max_episode_steps: 30\n"
+        "  max_episode_steps: 100\n  batch_size: 64\n  checkpoint_freq: 1000\n"
+        "  policy_kwargs: {net_arch: [16]}\n"
+        "  action_mode_overrides:\n    residual: {env_kwargs: {arena_radius: -1.0}}\n"
+    )
+    return cfg
+
+
+def test_grid_runs_jobs_reports_failure_and_resumes(tmp_path, capsys):
+    cfg = _grid_config(tmp_path)
+    out = tmp_path / "grid"
+    argv = [
+        "grid",
+        "--algos",
+        "ppo",
+        "--seeds",
+        "0",
+        "--action-modes",
+        "virtual,residual",
+        "--env",
+        POINT,
+        "--steps",
+        128,
+        "--out",
+        out,
+        "--workers",
+        2,
+        "--config",
+        cfg,
+        "--hyperparams",
+        "n_steps=64",
+        "--quiet",
+    ]
+    assert run_cli(*argv) == 1  # the residual run failed
+    printed = capsys.readouterr().out
+    assert "FAILED ppo-residual-s0" in printed and "arena_radius" in printed
+    assert (out / "results" / "ppo-virtual-s0.json").is_file()
+    assert (out / "failed" / "ppo-residual-s0.json").is_file()
+    assert (out / "runs" / "ppo-virtual-s0" / "model.zip").is_file()
+    assert "| ppo-virtual-s0 | done |" in (out / "grid.md").read_text()
+    stamp = (out / "runs" / "ppo-virtual-s0" / "model.zip").stat().st_mtime_ns
+    assert run_cli(*argv) == 1  # again: the finished run is skipped, the failed one retried
+    assert "skipped 1, failed 1" in capsys.readouterr().out
+    assert (out / "runs" / "ppo-virtual-s0" / "model.zip").stat().st_mtime_ns == stamp
+    assert "| ppo-virtual-s0 | skipped (done before) |" in (out / "grid.md").read_text()
+
+
+def test_grid_checks_every_config_first(tmp_path, capsys):
+    out = tmp_path / "g"
+    assert run_cli("grid", "--algos", "ppo,dqn", "--out", out, "--quiet") == 2
+    assert "unknown algorithm 'dqn'" in capsys.readouterr().err
+    assert run_cli("grid", "--action-modes", "virtual,raw", "--out", out, "--quiet") == 2
+    assert "unknown action mode 'raw'" in capsys.readouterr().err
+    assert run_cli("grid", "--address", "127.0.0.1:6379", "--out", out, "--quiet") == 2
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_grid_on_local_ray(tmp_path):
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        pytest.skip("ray is not installed (pip install 'swarm_env[ray]')")
+    from swarm_env.agents.grid import run_grid
+
+    res = run_grid(
+        ["ppo", "sac"],
+        [0],
+        ["virtual"],
+        POINT,
+        tmp_path,
+        steps=128,
+        config=_grid_config(tmp_path),
+        workers=2,
+        ray=True,
+        progress=False,
+    )
+    assert sorted(res.report.done) == ["ppo-virtual-s0", "sac-virtual-s0"], res.report.errors
+    for key in res.report.done:
+        assert (tmp_path / "runs" / key / "model.zip").is_file()
+        assert (
+            json.loads((tmp_path / "runs" / key / "train.json").read_text())["machine"][
+                "torch_threads"
+            ]
+            == 1
+        )
+
+
+# ----------------------------------------------------------------------------- video
+
+
+def test_side_by_side_video(pm_run, tmp_path, capsys):
+    import imageio.v3 as iio
+
+    out = tmp_path / "sbs.mp4"
+    rc = run_cli(
+        "sbs-video",
+        "--env",
+        POINT,
+        "--policy",
+        pm_run / "best_model.zip",
+        "--seed",
+        1,
+        "--out",
+        out,
+        "--steps",
+        30,
+        "--fps",
+        20,
+    )
+    assert rc == 0
+    assert "same first observation: True" in capsys.readouterr().out
+    frames = iio.imread(out)
+    assert frames.shape[0] == 11  # t = 0, 3, ..., 30 steps (the last after both ended)
+    assert frames.shape[2] == 2 * 320 + 4 and frames.shape[1] == 320 + 22
+    bar = frames[0, :22].astype(int)
+    assert (bar[:, :320].max(axis=-1) > 200).any() and (bar[:, 324:].max(axis=-1) > 200).any()
+
+
+# ----------------------------------------------------------------------------- learning
+
+
+def _learn(out: Path, mode: str, steps: int) -> dict:
+    rc = run_cli(
+        "train", "--env", POINT, "--steps", steps, "--seed", 0, "--out", out,
+        "--action-mode", mode, "--n-envs", 1, "--torch-threads", 1, "--quiet",
+        "--hyperparams", "max_episode_steps=120", "eval_freq=5000", "n_eval_episodes=2",
+        "checkpoint_freq=1000000", "n_steps=512", "batch_size=64",
+    )  # fmt: skip
+    assert rc == 0
+    return json.loads((out / "train.json").read_text())
+
+
+@pytest.mark.slow
+def test_trained_ppo_beats_zero_and_random(tmp_path):
+    """PPO (residual mode, 20k steps) wins every paired episode against zero and random.
+
+    The residual agent starts from the expert (zero residual) and must not unlearn it;
+    the comparison is on 5 s episodes of the point-mass env, zero and random in virtual
+    mode (no control / uniform actions). The full-budget table is in docs/rl.md.
+    """
+    from swarm_env.agents.evaluate import compare, confidence_interval
+
+    _learn(tmp_path / "ppo", "residual", 20_000)
+    res = compare(
+        POINT, f"expert,zero,random,{tmp_path / 'ppo' / 'best_model.zip'}", tmp_path / "cmp",
+        episodes=4, seed=50, steps=300, plot=False, transfer=False,
+    )  # fmt: skip
+    recs = res.records
+    ppo = recs["PPO-residual"]
+    for base in ("zero", "random"):
+        for key, sign in (("return", 1.0), ("center_rmse", -1.0), ("potential_error", -1.0)):
+            gain = [
+                sign * (p.metrics[key] - b.metrics[key])
+                for p, b in zip(ppo, recs[base], strict=True)
+            ]
+            assert min(gain) > 0, (base, key, gain)
+        gain = [
+            b.metrics["center_rmse"] - p.metrics["center_rmse"]
+            for p, b in zip(ppo, recs[base], strict=True)
+        ]
+        mean, ci = confidence_interval(gain)
+        assert mean - ci > 1.0, (base, mean, ci)  # metres better, CI excluded
+    assert all(r.metrics["success"] == 1 for r in ppo)
+    expert = np.mean([r.metrics["return"] for r in recs["expert"]])
+    assert np.mean([r.metrics["return"] for r in ppo]) > 1.2 * expert  # within 20 % (< 0)
+
+
+@pytest.mark.slow
+def test_ppo_virtual_learns_on_its_training_episodes(tmp_path):
+    """PPO from scratch (virtual mode, 40k steps): training episodes get longer and better.
+
+    At this budget the deterministic policy does not yet beat ``zero`` reliably on
+    evaluation (docs/rl.md: not even at 200k steps on 30 s episodes); what holds for
+    every seed tried is the learning signal itself, averaged over SB3's last 100
+    training episodes (shaped reward, 2 s episodes).
+    """
+    summary = _learn(tmp_path / "ppo", "virtual", 40_000)
+    hist = summary["training_history"]
+    assert len(hist["timesteps"]) >= 30
+    first_len, last_len = np.mean(hist["ep_len_mean"][:3]), np.mean(hist["ep_len_mean"][-3:])
+    first_rew, last_rew = np.mean(hist["ep_rew_mean"][:3]), np.mean(hist["ep_rew_mean"][-3:])
+    assert last_len > first_len + 8, hist["ep_len_mean"]
+    assert last_rew > first_rew + 50, hist["ep_rew_mean"]
