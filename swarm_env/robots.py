@@ -17,6 +17,7 @@ import pybullet_data
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_env._validate import finite_array
+from swarm_env.colors import TAB10
 from swarm_env.robot_model import LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT, RobotModel
 
 __all__ = ["ROBOT_COLORS", "RobotState", "RobotWorld"]
@@ -25,18 +26,7 @@ FloatArray = NDArray[np.float64]
 
 #: Chassis colours (matplotlib's tab10, RGB 0-255), assigned to robots in order and cycled
 #: beyond ten robots.
-ROBOT_COLORS: tuple[tuple[int, int, int], ...] = (
-    (31, 119, 180),
-    (255, 127, 14),
-    (44, 160, 44),
-    (214, 39, 40),
-    (148, 103, 189),
-    (140, 86, 75),
-    (227, 119, 194),
-    (127, 127, 127),
-    (188, 189, 34),
-    (23, 190, 207),
-)
+ROBOT_COLORS = TAB10
 #: Ground colour (RGB 0-1): a plain light grey, so robot colours stand out in renders.
 GROUND_RGBA = (0.85, 0.85, 0.85, 1.0)
 GRAVITY = 9.81  # m/s^2

@@ -34,6 +34,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..allocation import AllocationResult, min_feasible_bound
+from ..colors import TAB10
 from ..control import ControlOutput, SlidingController
 from ..params import ControllerGains, SwarmParams, check_options
 from ..references import Reference, ReferenceSample
@@ -77,18 +78,7 @@ DEFAULT_REWARD_WEIGHTS: Mapping[str, float] = {
 #: Reference force for the bound feature: ``BOUND_REF / U(t)`` (0 when unbounded), N.
 BOUND_REF = 10.0
 #: Member colours (matplotlib tab10, RGB 0-255), cycled.
-PALETTE: tuple[tuple[int, int, int], ...] = (
-    (31, 119, 180),
-    (255, 127, 14),
-    (44, 160, 44),
-    (214, 39, 40),
-    (148, 103, 189),
-    (140, 86, 75),
-    (227, 119, 194),
-    (127, 127, 127),
-    (188, 189, 34),
-    (23, 190, 207),
-)
+PALETTE = TAB10
 
 
 # ----------------------------------------------------------------------------- adapters
