@@ -19,6 +19,7 @@ import sys
 from collections.abc import Sequence
 
 from . import envelope_cli
+from ._cliargs import int_at_least, positive_float
 from .agents import cli as agents_cli
 
 __all__ = ["main", "build_parser"]
@@ -26,24 +27,8 @@ __all__ = ["main", "build_parser"]
 SCENARIOS = ("regulation", "wmr-circle")
 
 
-def _positive_float(text: str) -> float:
-    try:
-        val = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not val > 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text}")
-    return val
-
-
-def _members(text: str) -> int:
-    try:
-        val = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if val < 2:
-        raise argparse.ArgumentTypeError(f"need at least 2 members, got {val}")
-    return val
+_positive_float = positive_float
+_members = int_at_least(2, "need at least 2 members, got {val}")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:

@@ -25,6 +25,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from .._cliargs import int_at_least
+
 __all__ = ["register"]
 
 _ENV_HELP = "env id: EnergeticSwarmPointMass-v0 or EnergeticSwarm-v0"
@@ -43,24 +45,8 @@ def _str_list(text: str) -> list[str]:
     return [v.strip() for v in text.split(",") if v.strip()]
 
 
-def _positive_int(text: str) -> int:
-    try:
-        val = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if val < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {val}")
-    return val
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        val = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if val < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {val}")
-    return val
+_positive_int = int_at_least(1)
+_nonneg_int = int_at_least(0)
 
 
 # ----------------------------------------------------------------------------- commands
