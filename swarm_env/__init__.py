@@ -5,12 +5,12 @@ The pure-numpy layers (``params``, ``swarm``, ``references``, ``control``,
 that talks to the physics engine.
 """
 
-from . import envs as _envs  # noqa: F401  (registers the Gymnasium environments)
-from .control import ControlOutput, SlidingController
-from .expert import ExpertPolicy
-from .params import ControllerGains, SwarmParams
-from .references import Circle, Constant, FromCallable, Reference, Sinusoid
-from .swarm import CoincidentMembersError, SwarmEvaluation, SwarmModel, SwarmOutputs
+from swarm_env import envs as _envs  # noqa: F401  (registers the Gymnasium environments)
+from swarm_env.core.model import CoincidentMembersError, SwarmEvaluation, SwarmModel, SwarmOutputs
+from swarm_env.core.params import ControllerGains, SwarmParams
+from swarm_env.core.references import Circle, Constant, FromCallable, Reference, Sinusoid
+from swarm_env.core.sliding import ControlOutput, SlidingController
+from swarm_env.envs.expert import ExpertPolicy
 
 __all__ = [
     "Circle",

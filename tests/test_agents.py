@@ -1,4 +1,4 @@
-"""RL baselines (swarm_env.agents): configs, training, paired comparison, transfer, grids, video."""
+"""RL baselines (swarm_env.rl): configs, training, paired comparison, transfer, grids, video."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_env.agents.config import ALGO_KEYS, ALGOS, ENV_IDS, ConfigError, load_config
 from swarm_env.cli import main
+from swarm_env.rl.config import ALGO_KEYS, ALGOS, ENV_IDS, ConfigError, load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 POINT = "EnergeticSwarmPointMass-v0"
@@ -181,9 +181,9 @@ def test_bad_env_kwargs_fail_before_training(tmp_path, capsys):
 def test_agents_import_neither_sb3_nor_torch():
     code = (
         "import sys, argparse\n"
-        "import swarm_env.agents, swarm_env.agents.cli, swarm_env.agents.evaluate\n"
-        "import swarm_env.agents.grid, swarm_env.agents.sbs, swarm_env.agents.policies\n"
-        "p = argparse.ArgumentParser(); swarm_env.agents.cli.register(p.add_subparsers())\n"
+        "import swarm_env.rl, swarm_env.rl.cli, swarm_env.rl.evaluate\n"
+        "import swarm_env.rl.grid, swarm_env.rl.sbs, swarm_env.rl.policies\n"
+        "p = argparse.ArgumentParser(); swarm_env.rl.cli.register(p.add_subparsers())\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('torch', "
         "'stable_baselines3'))\n"
         "assert not bad, bad[:5]\n"
@@ -208,7 +208,7 @@ def test_bad_compare_arguments_fail_at_once(tmp_path, capsys):
 
 
 def test_policy_labels_and_modes():
-    from swarm_env.agents.policies import parse_policies
+    from swarm_env.rl.policies import parse_policies
 
     specs = parse_policies("expert,zero,random,zero@residual,expert@virtual")
     assert [(s.label, s.action_mode) for s in specs] == [
@@ -223,8 +223,8 @@ def test_policy_labels_and_modes():
 
 
 def test_model_action_mode_must_match(pm_run):
-    from swarm_env.agents.envs import make_env
-    from swarm_env.agents.policies import make_agent, parse_policies
+    from swarm_env.rl.envs import make_env
+    from swarm_env.rl.policies import make_agent, parse_policies
 
     model = pm_run / "best_model.zip"
     with pytest.raises(ValueError, match="trained with action_mode='virtual'.*'residual'"):
@@ -241,8 +241,8 @@ def test_model_action_mode_must_match(pm_run):
 
 
 def test_transfer_space_check_fails_clearly(pm_run):
-    from swarm_env.agents.envs import check_compatible, env_signature, make_env
-    from swarm_env.agents.policies import read_model_meta
+    from swarm_env.rl.envs import check_compatible, env_signature, make_env
+    from swarm_env.rl.policies import read_model_meta
 
     meta = read_model_meta(pm_run / "model.zip")
     robot = make_env(ROBOT, "virtual")
@@ -319,7 +319,7 @@ def test_compare_pairs_episodes_and_tables_come_from_rollouts(pm_run, tmp_path):
             assert np.array_equal(data[f"p{i}_e{k}_disturbance"], d[:n])
     assert not np.array_equal(data["p0_e0_obs0"], data["p0_e1_obs0"])  # seeds 5 and 6 differ
     # the env resets with seed + k: episode 1 starts where reset(seed=6) starts
-    from swarm_env.agents.envs import make_env
+    from swarm_env.rl.envs import make_env
 
     env = make_env(POINT, "virtual")
     assert np.array_equal(env.reset(seed=6)[0], data["p1_e1_obs0"])
@@ -353,9 +353,9 @@ def test_compare_pairs_episodes_and_tables_come_from_rollouts(pm_run, tmp_path):
 
 
 def test_random_policy_has_its_own_rng():
-    from swarm_env.agents.envs import make_env
-    from swarm_env.agents.evaluate import run_episode
-    from swarm_env.agents.policies import make_agent, parse_policies
+    from swarm_env.rl.envs import make_env
+    from swarm_env.rl.evaluate import run_episode
+    from swarm_env.rl.policies import make_agent, parse_policies
 
     (spec,) = parse_policies("random")
     env = make_env(POINT, "virtual", max_episode_steps=20)
@@ -414,8 +414,8 @@ def test_robot_smoke_train_and_transfer_table(pm_run, robot_run, tmp_path):
 
 @pytest.mark.slow
 def test_expert_row_matches_run_wmr_circle(tmp_path):
-    from swarm_env.agents.evaluate import compare
-    from swarm_env.wmr import WmrConfig, run_wmr_circle
+    from swarm_env.rl.evaluate import compare
+    from swarm_env.scenarios.wmr_circle import WmrConfig, run_wmr_circle
 
     res = compare(ROBOT, "expert", tmp_path, episodes=1, seed=2, steps=300, plot=False)
     mine = res.records["expert"][0].metrics
@@ -504,7 +504,7 @@ def test_grid_on_local_ray(tmp_path):
         import ray  # noqa: F401
     except ImportError:
         pytest.skip("ray is not installed (pip install 'swarm_env[ray]')")
-    from swarm_env.agents.grid import run_grid
+    from swarm_env.rl.grid import run_grid
 
     res = run_grid(
         ["ppo", "sac"],
@@ -582,7 +582,7 @@ def test_trained_ppo_beats_zero_and_random(tmp_path):
     the comparison is on 5 s episodes of the point-mass env, zero and random in virtual
     mode (no control / uniform actions). The full-budget table is in docs/rl.md.
     """
-    from swarm_env.agents.evaluate import compare, confidence_interval
+    from swarm_env.rl.evaluate import compare, confidence_interval
 
     _learn(tmp_path / "ppo", "residual", 20_000)
     res = compare(

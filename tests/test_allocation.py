@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from swarm_env import allocation as alloc_mod
+import swarm_env.allocation as alloc_mod
+from benchmarks.allocation import _effectiveness, bench_allocation, format_table
 from swarm_env.allocation import (
     STATUSES,
     AllocationResult,
@@ -17,7 +18,6 @@ from swarm_env.allocation import (
     min_feasible_allocation,
     min_feasible_bound,
 )
-from swarm_env.bench_allocation import _effectiveness, bench_allocation, format_table
 
 N = 2  # planar swarm: m = n + 2 = 4 rows
 

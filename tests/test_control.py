@@ -16,7 +16,7 @@ from swarm_env import (
     SwarmModel,
     SwarmParams,
 )
-from swarm_env.simulation import SwarmSimulation, initial_state
+from swarm_env.core.simulation import SwarmSimulation, initial_state
 
 
 def fd(signal, t, h=1e-5):
@@ -101,7 +101,7 @@ def test_regulation_reaches_boundary_layers():
 
 def test_disturbance_is_rejected_within_layer_bound():
     """A matched disturbance d on every member: the center error stays O(eps d / (k lambda))."""
-    from swarm_env.simulation import SinusoidalDisturbance
+    from swarm_env.core.simulation import SinusoidalDisturbance
 
     params = SwarmParams(num_members=6)
     gains = ControllerGains()

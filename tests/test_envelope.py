@@ -7,7 +7,10 @@ import numpy as np
 import pytest
 
 from swarm_env.cli import main
-from swarm_env.envelope import (
+from swarm_env.core.model import SwarmModel
+from swarm_env.core.params import SwarmParams
+from swarm_env.core.simulation import BoundSchedule, SwarmSimulation
+from swarm_env.studies.envelope import (
     EnvelopeConfig,
     TrackingConfig,
     _exact_max,
@@ -22,9 +25,6 @@ from swarm_env.envelope import (
     regulation_point,
     run_envelope,
 )
-from swarm_env.params import SwarmParams
-from swarm_env.simulation import BoundSchedule, SwarmSimulation
-from swarm_env.swarm import SwarmModel
 
 # Short runs: T and J settle within ~3 s with the study's gains; 0.4 s window.
 SHORT = {"duration": 4.0, "steady_fraction": 0.1}
@@ -159,8 +159,8 @@ def test_trial_from_snapshot_equals_full_run_with_bound_schedule():
     x_w, v_w, t_w = run.snapshot
     u = 0.9 * float(run.window_umax.max())  # active somewhere in the window
     short = _qp_window(model, ref, config, run.snapshot, u, stop_at_infeasible=False)
-    from swarm_env.control import SlidingController
-    from swarm_env.envelope import _initial
+    from swarm_env.core.sliding import SlidingController
+    from swarm_env.studies.envelope import _initial
 
     full = SwarmSimulation(
         model,

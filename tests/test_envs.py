@@ -15,7 +15,7 @@ from gymnasium.utils.env_checker import check_env, data_equivalence
 
 import swarm_env
 from swarm_env import CoincidentMembersError, ExpertPolicy
-from swarm_env.wmr import WmrConfig
+from swarm_env.scenarios.wmr_circle import WmrConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT = "EnergeticSwarm-v0"
@@ -207,7 +207,7 @@ def test_robot_env_reused_matches_fresh_and_alternating_envs_match_alone():
 
 @pytest.fixture(scope="module")
 def wmr_series():
-    from swarm_env.wmr import WmrConfig, run_wmr_circle
+    from swarm_env.scenarios.wmr_circle import WmrConfig, run_wmr_circle
 
     return run_wmr_circle(WmrConfig(seed=2, duration=5), None, video=None).series
 
@@ -229,7 +229,7 @@ def expert_episode(action_mode: str, steps: int, seed: int):
 
 
 def test_reset_draws_the_wmr_circle_initial_state():
-    from swarm_env.wmr import WmrConfig
+    from swarm_env.scenarios.wmr_circle import WmrConfig
 
     env = make(POINT)
     for seed in (0, 5):

@@ -10,16 +10,17 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 NUMPY_LAYERS = [
-    "swarm_env.params",
-    "swarm_env.swarm",
-    "swarm_env.references",
-    "swarm_env.control",
+    "swarm_env.core.params",
+    "swarm_env.core.model",
+    "swarm_env.core.references",
+    "swarm_env.core.sliding",
+    "swarm_env.core.simulation",
     "swarm_env.allocation",
-    "swarm_env.tracking",
-    "swarm_env.simulation",
-    "swarm_env.scenarios",
-    "swarm_env.hierarchy",
-    "swarm_env.wmr",
+    "swarm_env.robots.tracking",
+    "swarm_env.robots.model",
+    "swarm_env.robots.two_loop",
+    "swarm_env.scenarios.regulation",
+    "swarm_env.scenarios.wmr_circle",
     "swarm_env.envs.point_mass",
 ]
 
@@ -40,7 +41,7 @@ def test_robots_is_the_only_module_importing_pybullet():
         for p in (ROOT / "swarm_env").rglob("*.py")
         if "import pybullet" in p.read_text() or "from pybullet" in p.read_text()
     )
-    assert importers == ["swarm_env/robots.py"]
+    assert importers == ["swarm_env/robots/world.py"]
 
 
 @pytest.mark.slow

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from swarm_env.cli import main
-from swarm_env.scenarios import RegulationConfig, run_regulation
-from swarm_env.simulation import SwarmSimulation
+from swarm_env.core.simulation import SwarmSimulation
+from swarm_env.scenarios.regulation import RegulationConfig, run_regulation
 
 REQUIRED = {
     "temperature_target",

@@ -12,9 +12,9 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from swarm_env.render import Camera, render_frame
-from swarm_env.robots import RobotWorld
-from swarm_env.video import VideoWriter
+from swarm_env.output.render import Camera, render_frame
+from swarm_env.output.video import VideoWriter
+from swarm_env.robots.world import RobotWorld
 
 GROUND = np.array([217, 217, 217])  # rendered ground colour (0.85 grey)
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pybullet as p
 import pytest
-
 from swarm_env.assets import asset_path, available_assets
-from swarm_env.robot_model import RobotModel
-from swarm_env.robots import RobotState, RobotWorld
-from swarm_env.tracking import DFLTracker, integrate_unicycle
+
+from swarm_env.robots.model import RobotModel
+from swarm_env.robots.tracking import DFLTracker, integrate_unicycle
+from swarm_env.robots.world import RobotState, RobotWorld
 
 URDF_TEXT = asset_path("diffdrive.urdf").read_text()
 

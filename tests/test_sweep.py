@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from swarm_env.sweep import SweepReport, load_results, run_sweep, write_json_atomic
+from swarm_env.studies.sweep import SweepReport, load_results, run_sweep, write_json_atomic
 
 
 def _count_calls(params: dict) -> dict:
@@ -165,7 +165,7 @@ def ray_instance():
 @pytest.mark.slow
 def test_ray_uses_an_existing_instance_and_leaves_it_running(tmp_path, ray_instance):
     # builtins and package functions pickle by reference in Ray workers
-    from swarm_env.envelope import _regulation_job
+    from swarm_env.studies.envelope import _regulation_job
 
     jobs = [(f"j{i}", {"i": i}) for i in range(4)]
     report = run_sweep(jobs, dict, tmp_path, ray=True, progress=False)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm_env.robot_model import RobotModel
-from swarm_env.tracking import DFLTracker, WheelCommand, integrate_unicycle
+from swarm_env.robots.model import RobotModel
+from swarm_env.robots.tracking import DFLTracker, WheelCommand, integrate_unicycle
 
 ROBOT = RobotModel(wheel_radius=0.1, axle_length=0.34, max_wheel_speed=100.0, body_radius=0.25)
 

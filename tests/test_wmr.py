@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from swarm_env.cli import main
-from swarm_env.hierarchy import TwoLoopConfig
-from swarm_env.wmr import WmrConfig, run_wmr_circle
+from swarm_env.robots.two_loop import TwoLoopConfig
+from swarm_env.scenarios.wmr_circle import WmrConfig, run_wmr_circle
 
 WMR_KEYS = {
     "center_rmse_steady",
@@ -95,7 +95,7 @@ def test_video_decodes_with_expected_frames(tmp_path, fmt):
 
 
 def test_failed_run_keeps_what_it_finished(tmp_path, monkeypatch):
-    from swarm_env.hierarchy import TwoLoop
+    from swarm_env.robots.two_loop import TwoLoop
 
     original = TwoLoop.tick
     calls = {"n": 0}

@@ -49,11 +49,11 @@ def register_envs() -> None:
 def __getattr__(name: str) -> Any:
     # lazy: the robot env imports the physics engine, the point-mass env does not
     if name == "EnergeticSwarmEnv":
-        from .robot_env import EnergeticSwarmEnv
+        from swarm_env.envs.robot_env import EnergeticSwarmEnv
 
         return EnergeticSwarmEnv
     if name == "EnergeticSwarmPointMassEnv":
-        from .point_mass import EnergeticSwarmPointMassEnv
+        from swarm_env.envs.point_mass import EnergeticSwarmPointMassEnv
 
         return EnergeticSwarmPointMassEnv
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -33,13 +33,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..allocation import AllocationResult, min_feasible_bound
-from ..colors import TAB10
-from ..control import ControlOutput, SlidingController
-from ..params import ControllerGains, SwarmParams, check_options
-from ..references import Reference, ReferenceSample
-from ..simulation import BoundSchedule
-from ..swarm import CoincidentMembersError, SwarmEvaluation, SwarmModel
+from swarm_env.allocation import AllocationResult, min_feasible_bound
+from swarm_env.core.model import CoincidentMembersError, SwarmEvaluation, SwarmModel
+from swarm_env.core.params import ControllerGains, SwarmParams, check_options
+from swarm_env.core.references import Reference, ReferenceSample
+from swarm_env.core.simulation import BoundSchedule
+from swarm_env.core.sliding import ControlOutput, SlidingController
+from swarm_env.output.colors import TAB10
 
 __all__ = [
     "ACTION_MODES",

@@ -7,14 +7,14 @@ from typing import Any
 
 import numpy as np
 
-from ..hierarchy import TwoLoop
-from ..params import check_options
-from ..references import Reference
-from ..robot_model import RobotModel
-from ..robots import RobotWorld
-from ..wmr import WmrConfig, build_two_loop
-from .core import PlantStep, SwarmEnvBase, positive_int
-from .tasks import circle_task
+from swarm_env.core.params import check_options
+from swarm_env.core.references import Reference
+from swarm_env.envs.core import PlantStep, SwarmEnvBase, positive_int
+from swarm_env.envs.tasks import circle_task
+from swarm_env.robots.model import RobotModel
+from swarm_env.robots.two_loop import TwoLoop
+from swarm_env.robots.world import RobotWorld
+from swarm_env.scenarios.wmr_circle import WmrConfig, build_two_loop
 
 __all__ = ["EnergeticSwarmEnv"]
 
@@ -263,7 +263,7 @@ class EnergeticSwarmEnv(SwarmEnvBase):
 
     # ------------------------------------------------------------------ render
     def _render_frame(self) -> np.ndarray:
-        from ..render import Camera, render_frame
+        from swarm_env.output.render import Camera, render_frame
 
         if self._loop is None:
             raise RuntimeError("the environment is closed")

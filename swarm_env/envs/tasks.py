@@ -23,12 +23,12 @@ from typing import Any
 
 import numpy as np
 
-from ..params import SwarmParams
-from ..references import Circle, Constant, Reference
-from ..scenarios import RegulationConfig
-from ..simulation import initial_state
-from ..wmr import WmrConfig
-from .core import TaskSpec
+from swarm_env.core.params import SwarmParams
+from swarm_env.core.references import Circle, Constant, Reference
+from swarm_env.core.simulation import initial_state
+from swarm_env.envs.core import TaskSpec
+from swarm_env.scenarios.regulation import RegulationConfig
+from swarm_env.scenarios.wmr_circle import WmrConfig
 
 __all__ = [
     "TASKS",

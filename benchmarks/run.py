@@ -1,0 +1,62 @@
+"""Speed benchmarks: every figure is a ratio or a time measured in the same run.
+
+``energetic-swarm bench [allocation|model|robots|env|all]`` prints tables; none of
+this is asserted in the tests (machines are noisy).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from benchmarks.common import format_rows, time_call
+
+WHAT = ("all", "allocation", "model", "robots", "env")
+
+__all__ = ["WHAT", "bench_model", "run_benchmarks"]
+
+
+def bench_model(sizes=(6, 20, 100, 1000), *, quick: bool = False) -> list[dict]:
+    """Cost of one model evaluation (interaction + outputs + drift + B) and one RK4 step."""
+    from swarm_env.core.model import SwarmModel
+    from swarm_env.core.params import SwarmParams
+
+    rows = []
+    rng = np.random.default_rng(0)
+    for m in sizes:
+        model = SwarmModel(SwarmParams(num_members=m))
+        x = rng.uniform(-np.sqrt(m), np.sqrt(m), (m, 2))
+        v = rng.normal(size=(m, 2))
+        kw = {"min_time": 0.05 if quick else 0.2, "repeats": 3 if quick else 5}
+        t_int = time_call(lambda model=model, x=x: model.interaction(x), **kw)
+        t_eval = time_call(lambda model=model, x=x, v=v: model.evaluate(x, v), **kw)
+        rows.append(
+            {
+                "members": m,
+                "interaction_us": t_int * 1e6,
+                "evaluate_us": t_eval * 1e6,
+                "us_per_member": t_eval * 1e6 / m,
+            }
+        )
+    return rows
+
+
+def run_benchmarks(what: str = "all", *, quick: bool = False) -> str:
+    """Run the named benchmark group(s) and return the printed report."""
+    out = []
+    if what in ("all", "model"):
+        title = "swarm model: evaluate = u_in + outputs + drift + B"
+        out.append(format_rows(bench_model(quick=quick), title))
+    if what in ("all", "allocation"):
+        from benchmarks.allocation import bench_allocation
+        from benchmarks.allocation import format_table as fmt_alloc
+
+        out.append(fmt_alloc(bench_allocation()))
+    if what in ("all", "robots"):
+        from benchmarks.robots import bench_robots
+
+        out.append(bench_robots(quick=quick))
+    if what in ("all", "env"):
+        from benchmarks.envs import bench_envs
+
+        out.append(bench_envs(quick=quick))
+    return "\n\n".join(out)

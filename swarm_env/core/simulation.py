@@ -1,0 +1,273 @@
+"""Point-mass simulation of the controlled swarm: controller -> allocation -> model.
+
+Integration: classical RK4 over each control period with the force ``u`` held
+(zero-order hold, as a digital controller applies it) and the disturbance
+``d(t)`` evaluated at the RK4 stage times. The default period of 0.01 s is far
+below the closed loop's fastest time constant (about 1 / lambda = 0.5 s) and the
+pair oscillation period at the equilibrium distance (several seconds), so RK4's
+error is negligible next to the sliding layers; ``integrator="euler"``
+(semi-implicit) is there for comparison.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarm_env.allocation import AllocationResult, QPAllocator, allocate
+from swarm_env.core.model import SwarmEvaluation, SwarmModel
+from swarm_env.core.references import Reference
+from swarm_env.core.sliding import ControlOutput, SlidingController
+
+__all__ = [
+    "SinusoidalDisturbance",
+    "BoundSchedule",
+    "SwarmSimulation",
+    "StepRecord",
+    "initial_state",
+    "INTEGRATORS",
+    "ALLOCATION_METHODS",
+]
+
+INTEGRATORS = ("rk4", "euler")
+ALLOCATION_METHODS = ("pinv", "qp")
+
+
+@dataclass(frozen=True)
+class SinusoidalDisturbance:
+    """d_i(t) = amplitude sin(angular_rate t + phase) * direction, the same on every member.
+
+    The paper gives the scalar 2.0 sin t; we apply it along ``direction``
+    (unit-normalised, default the x axis) on every member. A disturbance common
+    to identical members moves the center only; with heterogeneous gains it
+    also excites T and J.
+    """
+
+    amplitude: float = 2.0
+    angular_rate: float = 1.0
+    direction: tuple[float, ...] = (1.0, 0.0)
+    phase: float = 0.0
+
+    def __post_init__(self) -> None:
+        d = np.asarray(self.direction, dtype=float)
+        norm = float(np.linalg.norm(d))
+        if not (math.isfinite(norm) and norm > 0):
+            raise ValueError(f"direction must be a finite non-zero vector, got {self.direction}")
+
+        object.__setattr__(self, "_unit", d / norm)
+
+    def __call__(self, t: float, num_members: int) -> np.ndarray:
+        mag = self.amplitude * math.sin(self.angular_rate * t + self.phase)
+        return np.tile(mag * self._unit, (num_members, 1))
+
+
+@dataclass(frozen=True)
+class BoundSchedule:
+    """Symmetric actuator bound |u_k| <= U(t): ``transient`` before ``switch_time``, then
+    ``steady``. ``BoundSchedule(25, 17, 5.0)`` is the paper's second run."""
+
+    transient: float = 25.0
+    steady: float = 17.0
+    switch_time: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("transient", "steady"):
+            val = getattr(self, name)
+            if not (math.isfinite(val) and val > 0):
+                raise ValueError(f"BoundSchedule.{name} must be finite and > 0, got {val}")
+        if not (math.isfinite(self.switch_time) and self.switch_time >= 0):
+            raise ValueError(f"BoundSchedule.switch_time must be >= 0, got {self.switch_time}")
+
+    def __call__(self, t: float) -> float:
+        return self.transient if t < self.switch_time else self.steady
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What one control step computed (arrays are fresh copies)."""
+
+    t: float
+    control: ControlOutput
+    allocation: AllocationResult
+    evaluation: SwarmEvaluation
+    bound: float | None
+    u: np.ndarray = field(repr=False)
+
+
+def initial_state(
+    num_members: int,
+    dim: int,
+    rng: np.random.Generator,
+    *,
+    radius: float = 3.0,
+    speed: float = 1.0,
+    min_distance: float = 0.5,
+    center: np.ndarray | None = None,
+    velocity: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Random initial positions in a ball and Gaussian velocities.
+
+    Positions are drawn uniformly in a ball of ``radius`` around ``center`` with
+    every pair at least ``min_distance`` apart (rejection sampling); velocities
+    are ``velocity + speed * N(0, I)``, so T > 0 and B has full rank.
+
+    Returns
+    -------
+    x, v : (M, n) arrays
+    """
+    center = np.zeros(dim) if center is None else np.asarray(center, dtype=float)
+    velocity = np.zeros(dim) if velocity is None else np.asarray(velocity, dtype=float)
+    pts: list[np.ndarray] = []
+    for _ in range(10000 * num_members):
+        p = rng.normal(size=dim)
+        p *= radius * rng.uniform() ** (1.0 / dim) / max(np.linalg.norm(p), 1e-12)
+        if all(np.linalg.norm(p - q) >= min_distance for q in pts):
+            pts.append(p)
+            if len(pts) == num_members:
+                break
+    else:
+        raise ValueError(
+            f"cannot place {num_members} members {min_distance} m apart in a ball of "
+            f"radius {radius} m; use a larger radius or a smaller min_distance"
+        )
+    x = np.array(pts) + center
+    v = velocity + speed * rng.normal(size=(num_members, dim))
+    return x, v
+
+
+class SwarmSimulation:
+    """The controlled swarm model: sliding laws, allocation and integration.
+
+    Parameters
+    ----------
+    model : SwarmModel
+    reference : Reference
+    controller : SlidingController, optional
+    disturbance : callable ``(t, M) -> (M, n)``, optional
+    dt : float
+        Control period in seconds (default 0.01).
+    integrator : {"rk4", "euler"}
+    allocation : {"pinv", "qp"}
+        ``"pinv"`` is eq. (32), unbounded; ``"qp"`` is eq. (33) with ``bounds``.
+    bounds : BoundSchedule or float, optional
+        Symmetric bound on every force component; required for ``"qp"``.
+    """
+
+    def __init__(
+        self,
+        model: SwarmModel,
+        reference: Reference,
+        *,
+        controller: SlidingController | None = None,
+        disturbance: Callable[[float, int], np.ndarray] | None = None,
+        dt: float = 0.01,
+        integrator: str = "rk4",
+        allocation: str = "pinv",
+        bounds: BoundSchedule | float | None = None,
+    ) -> None:
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+        if allocation not in ALLOCATION_METHODS:
+            raise ValueError(f"allocation must be one of {ALLOCATION_METHODS}, got {allocation!r}")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite number > 0 (seconds), got {dt!r}")
+        if allocation == "qp" and bounds is None:
+            raise ValueError("allocation='qp' needs bounds (a BoundSchedule or a number)")
+        if isinstance(bounds, (int, float)):
+            if not (math.isfinite(bounds) and bounds > 0):
+                raise ValueError(f"bounds must be finite and > 0, got {bounds}")
+            bounds = BoundSchedule(float(bounds), float(bounds), 0.0)
+        self.model = model
+        self.reference = reference
+        self.controller = controller if controller is not None else SlidingController()
+        self.disturbance = disturbance
+        self.dt = float(dt)
+        self.integrator = integrator
+        self.allocation = allocation
+        self.bounds = bounds
+        m, n = model.num_members, model.dim
+        self._qp = QPAllocator(n + 2, n * m) if allocation == "qp" else None
+        self.t = 0.0
+        self.x = np.zeros((m, n))
+        self.v = np.zeros((m, n))
+
+    # ------------------------------------------------------------------ state
+    def reset(self, x: np.ndarray, v: np.ndarray, t: float = 0.0) -> None:
+        """Set the member states (copied) and the time."""
+        m, n = self.model.num_members, self.model.dim
+        x = np.array(x, dtype=float).reshape(m, n)
+        v = np.array(v, dtype=float).reshape(m, n)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
+            raise ValueError("initial x and v must be finite")
+        self.x, self.v, self.t = x, v, float(t)
+
+    def disturbance_at(self, t: float) -> np.ndarray | None:
+        """d(t) as an (M, n) array, or None without a disturbance."""
+        if self.disturbance is None:
+            return None
+        return self.disturbance(t, self.model.num_members)
+
+    # ---------------------------------------------------------------- control
+    def control(self, nu: np.ndarray | None = None) -> StepRecord:
+        """Evaluate the sliding laws (or use the given ``nu``) and allocate at the state."""
+        ev = self.model.evaluate(self.x, self.v)
+        ctrl = self.controller.compute(ev, self.reference.sample(self.t))
+        if nu is not None:
+            nu = np.asarray(nu, dtype=float)
+            ctrl = ControlOutput(nu, ctrl.sliding, ctrl.layers, ctrl.center_error)
+        bound = self.bounds(self.t) if self.bounds is not None else None
+        if self._qp is not None:
+            res = self._qp.solve(ev.effectiveness, ctrl.nu, -bound, bound)
+        else:
+            res = allocate(ev.effectiveness, ctrl.nu, method="pinv")
+        u = res.u.reshape(self.model.num_members, self.model.dim)
+        return StepRecord(self.t, ctrl, res, ev, bound, u)
+
+    def advance(
+        self, u: np.ndarray, dt: float | None = None, *, interaction: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Integrate the model over ``dt`` (default one control period) with ``u`` held.
+
+        Parameters
+        ----------
+        u : (M, n) array, held force
+        dt : float, optional, s
+        interaction : (M, n) array, optional
+            u_in at the current state, if already known (skips one pair sum).
+
+        Returns
+        -------
+        (M, n) array
+            The member accelerations at the start of the step (m/s^2), i.e. the
+            member paths' second derivative that a tracker follows.
+        """
+        dt = self.dt if dt is None else dt
+        acc = self.model.acceleration
+        t, x, v = self.t, self.x, self.v
+        a0 = acc(x, v, u, self.disturbance_at(t), interaction=interaction)
+        if self.integrator == "euler":
+            v = v + dt * a0
+            x = x + dt * v
+        else:
+            dm = self.disturbance_at(t + dt / 2)
+            d1 = self.disturbance_at(t + dt)
+            k1v, k1x = a0, v
+            k2v = acc(x + dt / 2 * k1x, v + dt / 2 * k1v, u, dm)
+            k2x = v + dt / 2 * k1v
+            k3v = acc(x + dt / 2 * k2x, v + dt / 2 * k2v, u, dm)
+            k3x = v + dt / 2 * k2v
+            k4v = acc(x + dt * k3x, v + dt * k3v, u, d1)
+            k4x = v + dt * k3v
+            x = x + dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
+            v = v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        self.x, self.v, self.t = x, v, t + dt
+        return a0
+
+    def step(self, nu: np.ndarray | None = None) -> StepRecord:
+        """One control period: control at the current state, then integrate."""
+        rec = self.control(nu)
+        self.advance(rec.u, interaction=rec.evaluation.interaction)
+        return rec

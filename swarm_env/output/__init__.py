@@ -1,0 +1,1 @@
+"""What runs write and show: recording and metrics, plots, frames and videos (no engine)."""

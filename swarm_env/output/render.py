@@ -1,0 +1,380 @@
+"""Frame rendering of a :class:`~swarm_env.robots.RobotWorld` (pure: no file I/O).
+
+The 3-D scene is drawn by PyBullet's TinyRenderer through
+:meth:`RobotWorld.camera_image`, which works without a display. TinyRenderer does not draw
+debug lines, so paths, markers and the text overlay are painted onto the returned image with
+PIL, after projecting world points with the same view and projection matrices the renderer
+used (:meth:`Camera.project`). The matrices are built here in numpy with the OpenGL
+conventions PyBullet uses, so this module never touches the physics engine.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from PIL import Image, ImageColor, ImageDraw, ImageFont
+
+if TYPE_CHECKING:
+    from swarm_env.robots.world import RobotWorld
+
+__all__ = ["Camera", "render_frame"]
+
+#: A colour: a PIL colour string ("red", "#1f77b4") or an RGB(A) tuple of ints 0-255.
+Color = str | Sequence[int]
+
+_MARKER_RADIUS_PX = 4
+_PATH_WIDTH_PX = 2
+_OVERLAY_ALPHA = 0.6  # opacity of the dark box behind the overlay text
+_OVERLAY_PAD_PX = 4
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A perspective camera looking at a point on the ground.
+
+    Parameters
+    ----------
+    target : (x, y), metres
+        Ground point the camera looks at (image centre).
+    distance : float, metres
+        Distance from the eye to the target.
+    pitch : float, degrees
+        Elevation of the viewing direction; -90 looks straight down (top-down view).
+    yaw : float, degrees
+        Horizontal direction the camera faces. With the default 90 a top-down image has
+        world +y up and +x to the right.
+    fov : float, degrees
+        Vertical field of view, in (0, 180).
+    width, height : int, pixels
+        Image size.
+    near, far : float, metres
+        Clipping planes, ``0 < near < far``; ``far`` must exceed ``distance`` to see the
+        ground.
+
+    Raises
+    ------
+    ValueError
+        If a field is out of range (the message names it).
+    """
+
+    target: tuple[float, float] = (0.0, 0.0)
+    distance: float = 25.0
+    pitch: float = -90.0
+    yaw: float = 90.0
+    fov: float = 45.0
+    width: int = 480
+    height: int = 360
+    near: float = 0.1
+    far: float = 100.0
+
+    def __post_init__(self) -> None:
+        target = tuple(float(c) for c in np.asarray(self.target, dtype=float).reshape(-1))
+        if len(target) != 2 or not all(math.isfinite(c) for c in target):
+            raise ValueError(f"target must be a finite (x, y) pair, got {self.target!r}")
+        object.__setattr__(self, "target", target)
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        checks = {
+            "distance": lambda x: x > 0.0,
+            "pitch": lambda x: -90.0 <= x <= 90.0,
+            "yaw": lambda x: True,
+            "fov": lambda x: 0.0 < x < 180.0,
+            "near": lambda x: x > 0.0,
+            "far": lambda x: x > self.near,
+        }
+        allowed = {
+            "distance": "> 0",
+            "pitch": "in [-90, 90]",
+            "yaw": "finite",
+            "fov": "in (0, 180)",
+            "near": "> 0",
+            "far": "> near",
+        }
+        for name, ok in checks.items():
+            value = float(getattr(self, name))
+            if not math.isfinite(value) or not ok(value):
+                raise ValueError(f"{name} must be {allowed[name]}, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def framing(
+        cls,
+        center: ArrayLike,
+        radius: float,
+        *,
+        margin: float = 0.5,
+        width: int = 480,
+        height: int = 360,
+        fov: float = 45.0,
+    ) -> Camera:
+        """Top-down camera whose view contains a ground disc of ``radius + margin``.
+
+        Parameters
+        ----------
+        center : (x, y), metres
+            Disc centre (becomes the image centre).
+        radius : float, metres
+            Radius to show, e.g. 5 m circle + 4 m swarm spread = 9 m.
+        margin : float, metres
+            Extra border around the disc (>= 0).
+        width, height : int, pixels
+            Image size.
+        fov : float, degrees
+            Vertical field of view.
+
+        Returns
+        -------
+        Camera
+            Looking straight down from the distance at which the disc touches the shorter
+            image side.
+
+        Raises
+        ------
+        ValueError
+            If ``radius`` is not positive or ``margin`` is negative.
+        """
+        radius = float(radius)
+        margin = float(margin)
+        if not math.isfinite(radius) or radius <= 0.0:
+            raise ValueError(f"radius must be a positive number of metres, got {radius!r}")
+        if not math.isfinite(margin) or margin < 0.0:
+            raise ValueError(f"margin must be >= 0 metres, got {margin!r}")
+        if not 0.0 < float(fov) < 180.0:
+            raise ValueError(f"fov must be in (0, 180) degrees, got {fov!r}")
+        half_height = math.tan(math.radians(fov) / 2.0)  # visible half-height per metre
+        half_extent = half_height * min(1.0, width / height)
+        distance = (radius + margin) / half_extent
+        x, y = np.asarray(center, dtype=float).reshape(2)
+        return cls(
+            target=(float(x), float(y)),
+            distance=distance,
+            pitch=-90.0,
+            yaw=90.0,
+            fov=fov,
+            width=width,
+            height=height,
+            near=0.1,
+            far=distance + 10.0,
+        )
+
+    @property
+    def eye(self) -> NDArray[np.float64]:
+        """Eye position (3,), metres."""
+        return np.array([*self.target, 0.0]) - self.distance * self._forward()
+
+    def _forward(self) -> NDArray[np.float64]:
+        pitch, yaw = math.radians(self.pitch), math.radians(self.yaw)
+        return np.array(
+            [math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), math.sin(pitch)]
+        )
+
+    def _up(self) -> NDArray[np.float64]:
+        # Perpendicular to the view direction in its vertical plane: never parallel to it,
+        # so a straight-down camera is well defined.
+        pitch, yaw = math.radians(self.pitch), math.radians(self.yaw)
+        return np.array(
+            [-math.sin(pitch) * math.cos(yaw), -math.sin(pitch) * math.sin(yaw), math.cos(pitch)]
+        )
+
+    def view_matrix(self) -> NDArray[np.float64]:
+        """World-to-eye matrix (4, 4) for column vectors (OpenGL ``lookAt``)."""
+        f = self._forward()
+        s = np.cross(f, self._up())
+        s /= np.linalg.norm(s)
+        u = np.cross(s, f)
+        eye = self.eye
+        m = np.eye(4)
+        m[0, :3], m[1, :3], m[2, :3] = s, u, -f
+        m[:3, 3] = -m[:3, :3] @ eye
+        return m
+
+    def projection_matrix(self) -> NDArray[np.float64]:
+        """Eye-to-clip matrix (4, 4) (OpenGL ``gluPerspective``, vertical ``fov``)."""
+        f = 1.0 / math.tan(math.radians(self.fov) / 2.0)
+        aspect = self.width / self.height
+        n, fa = self.near, self.far
+        m = np.zeros((4, 4))
+        m[0, 0] = f / aspect
+        m[1, 1] = f
+        m[2, 2] = (fa + n) / (n - fa)
+        m[2, 3] = 2.0 * fa * n / (n - fa)
+        m[3, 2] = -1.0
+        return m
+
+    def project(self, points: ArrayLike, z: float = 0.0) -> tuple[NDArray, NDArray]:
+        """Pixel coordinates of world points.
+
+        Parameters
+        ----------
+        points : (K, 2) or (K, 3) array, metres
+            World points; 2-D points are placed at height ``z``.
+        z : float, metres
+            Height used for 2-D points.
+
+        Returns
+        -------
+        pixels : (K, 2) float array
+            ``(column, row)`` in pixels, origin at the top-left image corner, so the point
+            lies in pixel ``(floor(column), floor(row))``.
+        visible : (K,) bool array
+            True for points in front of the camera (between the clipping planes).
+
+        Raises
+        ------
+        ValueError
+            If ``points`` is not (K, 2) or (K, 3).
+        """
+        pts = np.asarray(points, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] not in (2, 3):
+            raise ValueError(f"points must be a (K, 2) or (K, 3) array, got shape {pts.shape}")
+        homogeneous = np.ones((pts.shape[0], 4))
+        homogeneous[:, : pts.shape[1]] = pts
+        if pts.shape[1] == 2:
+            homogeneous[:, 2] = z
+        clip = homogeneous @ (self.projection_matrix() @ self.view_matrix()).T
+        w = clip[:, 3]
+        visible = (w > self.near) & (w < self.far)
+        safe_w = np.where(visible, w, 1.0)  # avoid dividing by ~0 for points behind the eye
+        pixels = np.empty((pts.shape[0], 2))
+        pixels[:, 0] = (clip[:, 0] / safe_w + 1.0) * 0.5 * self.width
+        pixels[:, 1] = (1.0 - clip[:, 1] / safe_w) * 0.5 * self.height
+        return pixels, visible
+
+
+def render_frame(
+    world: RobotWorld,
+    camera: Camera,
+    *,
+    overlay: Mapping[str, str | float] | None = None,
+    paths: Sequence[tuple[ArrayLike, Color]] | None = None,
+    markers: Sequence[tuple[ArrayLike, Color]] | None = None,
+) -> NDArray[np.uint8]:
+    """Render the world and draw paths, markers and a text overlay on top.
+
+    Parameters
+    ----------
+    world : RobotWorld
+        Scene to render (its own physics client is used).
+    camera : Camera
+        View; also sets the image size.
+    overlay : mapping of str to str or float, optional
+        Lines ``"key = value"`` (floats with 4 significant digits) in a semi-transparent box
+        in the top-left corner, e.g. ``{"t": 1.5, "T": 10.0, "J": 3.2, "max|u|": 0.8}``.
+    paths : sequence of ``(points, color)``, optional
+        Polylines on the ground; ``points`` is a (K, 2) array in metres (e.g. the desired
+        centre circle, the actual centre trail). A third tuple element sets the line width
+        in pixels (default 2).
+    markers : sequence of ``((x, y), color)``, optional
+        Filled dots (radius 4 px) at ground points, metres.
+
+    Returns
+    -------
+    (height, width, 3) uint8 array
+        New RGB image.
+
+    Raises
+    ------
+    ValueError
+        On malformed paths, markers or colours.
+    RuntimeError
+        If the world is closed.
+    """
+    image = world.camera_image(
+        camera.view_matrix(), camera.projection_matrix(), camera.width, camera.height
+    )
+    if not (overlay or paths or markers):
+        return image
+    canvas = Image.fromarray(image)
+    draw = ImageDraw.Draw(canvas)
+    for index, entry in enumerate(paths or ()):
+        if not 2 <= len(entry) <= 3:
+            raise ValueError(f"paths[{index}] must be (points, color[, width]), got {entry!r}")
+        points = np.asarray(entry[0], dtype=float)
+        if points.ndim != 2 or points.shape[1] != 2:
+            raise ValueError(f"paths[{index}] points must be (K, 2), got shape {points.shape}")
+        fill = _color(entry[1], f"paths[{index}] color")
+        width = int(entry[2]) if len(entry) == 3 else _PATH_WIDTH_PX
+        pixels, visible = camera.project(points)
+        for run in _visible_runs(pixels, visible):
+            if len(run) >= 2:
+                draw.line(run, fill=fill, width=width, joint="curve")
+    for index, entry in enumerate(markers or ()):
+        if len(entry) != 2:
+            raise ValueError(f"markers[{index}] must be ((x, y), color), got {entry!r}")
+        point = np.asarray(entry[0], dtype=float).reshape(-1)
+        if point.shape != (2,):
+            raise ValueError(f"markers[{index}] position must be (x, y), got {entry[0]!r}")
+        fill = _color(entry[1], f"markers[{index}] color")
+        pixels, visible = camera.project(point[None, :])
+        if visible[0]:
+            cx, cy = pixels[0]
+            r = _MARKER_RADIUS_PX
+            draw.ellipse((cx - r, cy - r, cx + r, cy + r), fill=fill, outline=(0, 0, 0))
+    if overlay:
+        _draw_overlay(canvas, overlay)
+    return np.asarray(canvas, dtype=np.uint8).copy()
+
+
+def _visible_runs(pixels: NDArray, visible: NDArray) -> list[list[tuple[float, float]]]:
+    """Split a projected polyline into runs of consecutive visible points."""
+    runs: list[list[tuple[float, float]]] = [[]]
+    for (x, y), ok in zip(pixels.tolist(), visible.tolist(), strict=True):
+        if ok:
+            runs[-1].append((x, y))
+        elif runs[-1]:
+            runs.append([])
+    return runs
+
+
+def _color(value: Color, what: str) -> tuple[int, ...]:
+    """Normalise a colour to an RGB(A) tuple of ints 0-255, or raise ValueError."""
+    if isinstance(value, str):
+        try:
+            return tuple(ImageColor.getrgb(value))
+        except ValueError:
+            raise ValueError(f"{what}: unknown colour {value!r}") from None
+    try:
+        rgb = tuple(int(c) for c in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be a colour string or RGB ints, got {value!r}") from None
+    if len(rgb) not in (3, 4) or not all(0 <= c <= 255 for c in rgb):
+        raise ValueError(f"{what} must be 3 or 4 ints in 0..255, got {value!r}")
+    return rgb
+
+
+@functools.lru_cache(maxsize=1)
+def _font() -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
+    return ImageFont.load_default()
+
+
+def _draw_overlay(canvas: Image.Image, overlay: Mapping[str, str | float]) -> None:
+    """Text lines in a semi-transparent dark box at the top-left corner (in place)."""
+    lines = []
+    for key, value in overlay.items():
+        if isinstance(value, str):
+            text = value
+        elif isinstance(value, (int, float, np.integer, np.floating)):
+            text = f"{float(value):.4g}"
+        else:
+            raise ValueError(f"overlay[{key!r}] must be a str or a number, got {value!r}")
+        lines.append(f"{key} = {text}")
+    text = "\n".join(lines)
+    draw = ImageDraw.Draw(canvas)
+    font = _font()
+    pad = _OVERLAY_PAD_PX
+    left, top, right, bottom = draw.multiline_textbbox((pad, pad), text, font=font)
+    box = (0, 0, min(canvas.width, int(right) + pad), min(canvas.height, int(bottom) + pad))
+    # Blend only the box region: cheaper than compositing a full-frame RGBA layer.
+    region = np.asarray(canvas.crop(box), dtype=np.float32)
+    region *= 1.0 - _OVERLAY_ALPHA
+    canvas.paste(Image.fromarray(region.astype(np.uint8)), box[:2])
+    draw.multiline_text((pad, pad), text, fill=(255, 255, 255), font=font)

@@ -1,0 +1,433 @@
+"""Training a PPO or SAC agent on a swarm env with stable-baselines3.
+
+:func:`train` writes, in its output folder:
+
+=========================  ==========================================================
+``model.zip``              the final model (SB3 format; carries ``swarm_env_meta``)
+``vecnormalize.pkl``       its VecNormalize statistics (when normalising)
+``best_model.zip``         the model with the best mean evaluation return
+``best_vecnormalize.pkl``  the statistics saved with it
+``checkpoints/``           ``model_<N>_steps.zip`` + ``model_vecnormalize_<N>_steps.pkl``
+``eval/evaluations.npz``   every evaluation (SB3's EvalCallback log)
+``tb/``                    TensorBoard logs (``tensorboard --logdir OUT/tb``)
+``train.json``             config used, seed, env signature, wall time, evaluations
+=========================  ==========================================================
+
+stable-baselines3 and torch are imported inside :func:`train` only, so the package
+works without the ``rl`` extra.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm_env.rl.config import ACTIVATIONS, TrainConfig, load_config
+from swarm_env.rl.envs import env_signature, make_env
+
+__all__ = ["META_KEY", "TrainResult", "algo_class", "build_config", "train"]
+
+#: Attribute of the saved SB3 model holding what evaluation needs to know (JSON-able).
+META_KEY = "swarm_env_meta"
+META_FORMAT = 1
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` produced.
+
+    Attributes
+    ----------
+    out_dir : pathlib.Path
+    model_path, best_model_path : pathlib.Path
+        ``best_model_path`` is None if no evaluation ran.
+    summary : dict
+        The content of ``train.json``.
+    """
+
+    out_dir: Path
+    model_path: Path
+    best_model_path: Path | None
+    summary: dict[str, Any]
+
+
+def algo_class(algo: str) -> Any:
+    """The stable-baselines3 class of ``algo`` (imports SB3)."""
+    from stable_baselines3 import PPO, SAC
+
+    return {"ppo": PPO, "sac": SAC}[algo]
+
+
+class _EnvFactory:
+    """Picklable env constructor for the vectorised envs (SubprocVecEnv pickles it)."""
+
+    def __init__(
+        self,
+        env_id: str,
+        action_mode: str,
+        env_kwargs: dict,
+        max_steps: int | None,
+        training_wrapper: dict | None = None,
+    ) -> None:
+        self.env_id = env_id
+        self.action_mode = action_mode
+        self.env_kwargs = env_kwargs
+        self.max_steps = max_steps
+        self.training_wrapper = training_wrapper
+
+    def __call__(self) -> Any:
+        return make_env(
+            self.env_id,
+            self.action_mode,
+            env_kwargs=self.env_kwargs,
+            max_episode_steps=self.max_steps,
+            training_wrapper=self.training_wrapper,
+        )
+
+
+def _linear(initial: float) -> Any:
+    def schedule(progress_remaining: float) -> float:
+        return progress_remaining * initial
+
+    return schedule
+
+
+def _resolve_hyperparams(hyper: Mapping[str, Any]) -> dict[str, Any]:
+    """Config values to constructor arguments: ``lin_X`` schedules, activation classes."""
+    import torch.nn as nn
+
+    out: dict[str, Any] = {}
+    for key, val in hyper.items():
+        if isinstance(val, str) and val.startswith("lin_"):
+            out[key] = _linear(float(val[4:]))
+        elif key == "policy_kwargs":
+            kwargs = dict(val)
+            if "activation_fn" in kwargs:
+                kwargs["activation_fn"] = getattr(nn, ACTIVATIONS[kwargs["activation_fn"]])
+            out[key] = kwargs
+        else:
+            out[key] = val
+    return out
+
+
+def build_config(
+    algo: str,
+    env_id: str,
+    action_mode: str = "virtual",
+    *,
+    config: str | Path | None = None,
+    n_envs: int | None = None,
+    hyperparams: Mapping[str, Any] | None = None,
+) -> TrainConfig:
+    """The checked configuration of a run (see :func:`train` for the parameters)."""
+    overrides = dict(hyperparams or {})
+    if n_envs is not None:
+        overrides["n_envs"] = n_envs
+    return load_config(algo, env_id, action_mode, path=config, overrides=overrides)
+
+
+def _save_stats_callback(path: Path) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class SaveVecNormalize(BaseCallback):
+        """Save the VecNormalize statistics next to the new best model."""
+
+        def _on_step(self) -> bool:
+            vn = self.model.get_vec_normalize_env()
+            if vn is not None:
+                vn.save(str(path))
+            return True
+
+    return SaveVecNormalize()
+
+
+def _info_logger(every: int) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class SwarmInfoLogger(BaseCallback):
+        """Swarm errors to TensorBoard (``swarm/``) and a training history for train.json.
+
+        Every ``every`` steps (at the end of a rollout): the mean center error, |T - 1|,
+        saturated and infeasible share of the steps since the last record, and the mean
+        length and return of SB3's last 100 training episodes.
+        """
+
+        def _on_training_start(self) -> None:
+            self._sums = np.zeros(4)
+            self._count = 0
+            self._last = -every
+            self.history: dict[str, list[float]] = {
+                k: [] for k in ("timesteps", "ep_len_mean", "ep_rew_mean", "center_error")
+            }
+
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", ()):
+                if "center_error" in info:
+                    self._sums += (
+                        info["center_error"],
+                        abs(info["temperature"] - 1.0),
+                        float(info.get("saturated", False)),
+                        float(info.get("infeasible", False)),
+                    )
+                    self._count += 1
+            return True
+
+        def _on_rollout_end(self) -> None:
+            if not self._count or self.num_timesteps - self._last < every:
+                return
+            mean = self._sums / self._count
+            names = ("center_error", "temperature_error_abs", "saturated", "infeasible")
+            for name, val in zip(names, mean, strict=True):
+                self.logger.record(f"swarm/{name}", float(val))
+            episodes = list(self.model.ep_info_buffer or [])
+            if episodes:
+                h = self.history
+                h["timesteps"].append(int(self.num_timesteps))
+                h["ep_len_mean"].append(float(np.mean([e["l"] for e in episodes])))
+                h["ep_rew_mean"].append(float(np.mean([e["r"] for e in episodes])))
+                h["center_error"].append(float(mean[0]))
+            self._sums[:] = 0.0
+            self._count = 0
+            self._last = self.num_timesteps
+
+    return SwarmInfoLogger()
+
+
+def _check_steps(steps: Any) -> int:
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+    return int(steps)
+
+
+def _check_seed(seed: Any) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
+def train(
+    algo: str,
+    env_id: str,
+    out: str | Path,
+    *,
+    steps: int | None = None,
+    seed: int = 0,
+    action_mode: str = "virtual",
+    n_envs: int | None = None,
+    config: str | Path | None = None,
+    hyperparams: Mapping[str, Any] | None = None,
+    progress: bool = True,
+    torch_threads: int | None = None,
+    verbose: int = 0,
+) -> TrainResult:
+    """Train ``algo`` on ``env_id`` and save model, statistics, logs and ``train.json``.
+
+    Everything is checked (algorithm, env id, config file and keys, env keywords,
+    steps, seed) before the first env is vectorised or any network is built.
+
+    Parameters
+    ----------
+    algo : {"ppo", "sac"}
+    env_id : {"EnergeticSwarmPointMass-v0", "EnergeticSwarm-v0"}
+    out : path
+        Output folder (created; files of an earlier run there are overwritten).
+    steps : int, optional
+        Environment steps to train for (default the section's ``n_timesteps``).
+    seed : int
+        Seeds the algorithm, the networks and env ``i`` (``seed + i``); the evaluation
+        env uses ``seed + 1000``.
+    action_mode : {"virtual", "residual"}
+    n_envs : int, optional
+        Parallel envs (overrides the config); more than one runs in a ``SubprocVecEnv``
+        unless the config says ``vec_env: dummy``.
+    config : path, optional
+        Replaces the packaged ``configs/<algo>.yaml``.
+    hyperparams : mapping, optional
+        Keys merged over the section (run keys or algorithm arguments), checked alike.
+    progress : bool
+        SB3's progress bar (tqdm + rich).
+    torch_threads : int, optional
+        ``torch.set_num_threads`` (default the config's ``torch_threads``, else torch's).
+    verbose : int
+        SB3 verbosity.
+
+    Returns
+    -------
+    TrainResult
+
+    Raises
+    ------
+    ConfigError
+        Unknown algorithm or env id, bad config file, key or value.
+    ValueError, TypeError
+        Bad steps or seed; env keywords the env rejects.
+    """
+    cfg = build_config(
+        algo, env_id, action_mode, config=config, n_envs=n_envs, hyperparams=hyperparams
+    )
+    total = _check_steps(cfg.run["n_timesteps"] if steps is None else steps)
+    seed = _check_seed(seed)
+    run = cfg.run
+    # build one env first: the env checks its own keywords (a clear error, no training)
+    probe = make_env(
+        env_id,
+        action_mode,
+        env_kwargs=run["env_kwargs"],
+        max_episode_steps=run["max_episode_steps"],
+    )
+    signature = env_signature(probe)
+    probe.close()
+    out_dir = Path(out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    import stable_baselines3
+    import torch
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    threads = torch_threads if torch_threads is not None else run["torch_threads"]
+    if threads is not None:
+        torch.set_num_threads(int(threads))
+    n = run["n_envs"]
+    # the training wrapper sits below SB3's Monitor: rollout/ep_rew_mean is the training
+    # reward; the evaluation env (eval/mean_reward, best model) has the env's own
+    factory = _EnvFactory(
+        env_id, action_mode, run["env_kwargs"], run["max_episode_steps"], run["training_wrapper"]
+    )
+    vec_cls = SubprocVecEnv if n > 1 and run["vec_env"] == "subproc" else DummyVecEnv
+    venv = make_vec_env(factory, n_envs=n, seed=seed, vec_env_cls=vec_cls)
+    eval_steps = run["eval_max_episode_steps"] or run["max_episode_steps"]
+    eval_env = make_vec_env(
+        _EnvFactory(env_id, action_mode, run["env_kwargs"], eval_steps),
+        n_envs=1,
+        seed=seed + 1000,
+        vec_env_cls=DummyVecEnv,
+    )
+    norm = cfg.normalize
+    if norm is not None:
+        venv = VecNormalize(venv, **norm)
+        # evaluation sees the training statistics (synced by EvalCallback), raw rewards
+        eval_env = VecNormalize(
+            eval_env,
+            training=False,
+            norm_obs=norm["norm_obs"],
+            norm_reward=False,
+            clip_obs=norm.get("clip_obs", 10.0),
+        )
+    best_stats = out_dir / "best_vecnormalize.pkl"
+    for stale in ("best_model.zip", "best_vecnormalize.pkl"):
+        (out_dir / stale).unlink(missing_ok=True)
+    eval_freq = max(min(run["eval_freq"], total) // n, 1)
+    callbacks = [
+        EvalCallback(
+            eval_env,
+            n_eval_episodes=run["n_eval_episodes"],
+            eval_freq=eval_freq,
+            best_model_save_path=str(out_dir),
+            log_path=str(out_dir / "eval"),
+            deterministic=True,
+            verbose=0,
+            callback_on_new_best=_save_stats_callback(best_stats) if norm else None,
+        ),
+        CheckpointCallback(
+            save_freq=max(run["checkpoint_freq"] // n, 1),
+            save_path=str(out_dir / "checkpoints"),
+            name_prefix="model",
+            save_vecnormalize=norm is not None,
+        ),
+        _info_logger(every=max(min(1000, total // 10), 1)),
+    ]
+    model = algo_class(cfg.algo)(
+        run["policy"],
+        venv,
+        seed=seed,
+        device="cpu",
+        tensorboard_log=str(out_dir / "tb"),
+        verbose=verbose,
+        **_resolve_hyperparams(cfg.hyperparams),
+    )
+    meta = {
+        "format": META_FORMAT,
+        "algo": cfg.algo,
+        "env_id": env_id,
+        "action_mode": action_mode,
+        "env_kwargs": run["env_kwargs"],
+        "max_episode_steps": run["max_episode_steps"],
+        "normalize": norm is not None,
+        "seed": seed,
+        "signature": signature,
+    }
+    setattr(model, META_KEY, meta)  # saved in every zip (SB3 stores JSON-able attributes)
+    started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    t0 = time.perf_counter()
+    try:
+        model.learn(
+            total_timesteps=total,
+            callback=CallbackList(callbacks),
+            progress_bar=progress,
+            tb_log_name=cfg.algo,
+        )
+        wall = time.perf_counter() - t0
+        model_path = out_dir / "model.zip"
+        model.save(str(model_path))
+        if norm is not None:
+            model.get_vec_normalize_env().save(str(out_dir / "vecnormalize.pkl"))
+    finally:
+        venv.close()
+        eval_env.close()
+    evals = callbacks[0]
+    best_path = out_dir / "best_model.zip"
+    timesteps = [int(t) for t in evals.evaluations_timesteps]
+    means = [float(np.mean(r)) for r in evals.evaluations_results]
+    best_i = int(np.argmax(means)) if means else None
+    summary = {
+        "algo": cfg.algo,
+        "env_id": env_id,
+        "action_mode": action_mode,
+        "seed": seed,
+        "steps_requested": total,
+        "num_timesteps": int(model.num_timesteps),
+        "n_envs": n,
+        "vec_env": vec_cls.__name__,
+        "wall_time_s": wall,
+        "steps_per_s": model.num_timesteps / wall if wall > 0 else None,
+        "started_at": started,
+        "config": cfg.to_dict(),
+        "config_file": cfg.source,
+        "env_signature": signature,
+        "normalize": norm,
+        "evaluations": {"timesteps": timesteps, "mean_return": means},
+        # training episodes (shaped reward, training limits), last 100 at each record
+        "training_history": callbacks[2].history,
+        "best_mean_return": means[best_i] if best_i is not None else None,
+        "best_timestep": timesteps[best_i] if best_i is not None else None,
+        "files": {
+            "model": "model.zip",
+            "vecnormalize": "vecnormalize.pkl" if norm is not None else None,
+            "best_model": "best_model.zip" if best_path.exists() else None,
+            "best_vecnormalize": best_stats.name if best_stats.exists() else None,
+            "checkpoints": "checkpoints",
+            "tensorboard": "tb",
+        },
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "torch_threads": torch.get_num_threads(),
+            "platform": platform.platform(),
+        },
+        "versions": {
+            "stable_baselines3": stable_baselines3.__version__,
+            "torch": torch.__version__,
+            "numpy": np.__version__,
+        },
+    }
+    (out_dir / "train.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return TrainResult(out_dir, model_path, best_path if best_path.exists() else None, summary)

@@ -1,0 +1,473 @@
+"""PyBullet world of N differential-drive robots on a plane.
+
+This is the only module of swarm_env that talks to PyBullet. Every world owns its own physics
+client (``p.DIRECT`` unless ``gui=True``) and passes ``physicsClientId`` on every call, so
+several worlds can live in one process without interfering.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+import pybullet_data
+from numpy.typing import ArrayLike, NDArray
+
+from swarm_env.output.colors import TAB10
+from swarm_env.robots.model import LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT, RobotModel
+from swarm_env.validation import finite_array
+
+__all__ = ["ROBOT_COLORS", "RobotState", "RobotWorld"]
+
+FloatArray = NDArray[np.float64]
+
+#: Chassis colours (matplotlib's tab10, RGB 0-255), assigned to robots in order and cycled
+#: beyond ten robots.
+ROBOT_COLORS = TAB10
+#: Ground colour (RGB 0-1): a plain light grey, so robot colours stand out in renders.
+GROUND_RGBA = (0.85, 0.85, 0.85, 1.0)
+GRAVITY = 9.81  # m/s^2
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """Planar state of N robots (fresh arrays on every :meth:`RobotWorld.state` call).
+
+    Attributes
+    ----------
+    position : (N, 2) array, metres
+        Base (wheel-axle midpoint) positions in the world frame.
+    heading : (N,) array, radians
+        Yaw angles in [-pi, pi].
+    velocity : (N, 2) array, m/s
+        Planar linear velocity of the base.
+    yaw_rate : (N,) array, rad/s
+        Angular velocity about the world z axis.
+    """
+
+    position: FloatArray
+    heading: FloatArray
+    velocity: FloatArray
+    yaw_rate: FloatArray
+
+
+class RobotWorld:
+    """N differential-drive robots simulated by PyBullet.
+
+    Parameters
+    ----------
+    num_robots : int
+        Number of robots N (>= 1).
+    physics_hz : int, default 240
+        Physics rate, steps per second (the time step is ``1 / physics_hz``).
+    robot : RobotModel, optional
+        Robot to load; default :meth:`RobotModel.from_urdf` (the packaged URDF).
+    gui : bool, default False
+        Open PyBullet's GUI instead of the headless ``DIRECT`` engine (needs a display).
+    seed : int, optional
+        Seed of :attr:`rng`, a numpy Generator owned by the world for callers that need
+        randomness (e.g. start poses). PyBullet's stepping itself is deterministic.
+
+    Raises
+    ------
+    ValueError
+        If ``num_robots`` or ``physics_hz`` is not a positive int, or the robot has no URDF.
+    RuntimeError
+        If the wheel joints are missing from the loaded robot.
+
+    Attributes
+    ----------
+    robot : RobotModel
+        Parameters of the loaded robot (from its URDF).
+    num_robots, physics_hz : int
+        As given.
+    dt : float
+        Physics time step ``1 / physics_hz``, seconds.
+    rng : numpy.random.Generator
+        Seeded by ``seed``.
+
+    Notes
+    -----
+    Robots are created in a row at ``(2 i, 0)`` facing +x; call :meth:`reset` to place
+    them. Wheels run in ``VELOCITY_CONTROL`` with the torque from the URDF's ``<limit
+    effort>``. The casters are fixed joints (no motor to disable) with low friction set in
+    the URDF. Inertias come from the URDF (``URDF_USE_INERTIA_FROM_FILE``). Bullet's default
+    velocity damping (an air-drag-like 0.04 linear + quadratic term) is switched off. The
+    ground is pybullet_data's ``plane.urdf`` (friction 1.0) with its checker texture removed.
+    """
+
+    def __init__(
+        self,
+        num_robots: int,
+        *,
+        physics_hz: int = 240,
+        robot: RobotModel | None = None,
+        gui: bool = False,
+        seed: int | None = None,
+    ) -> None:
+        self._client: int | None = None  # set first so close()/__del__ work if we fail
+        if isinstance(num_robots, bool) or not isinstance(num_robots, (int, np.integer)):
+            raise ValueError(f"num_robots must be a positive int, got {num_robots!r}")
+        if num_robots < 1:
+            raise ValueError(f"num_robots must be a positive int, got {num_robots!r}")
+        if isinstance(physics_hz, bool) or not isinstance(physics_hz, (int, np.integer)):
+            raise ValueError(f"physics_hz must be a positive int, got {physics_hz!r}")
+        if physics_hz < 1:
+            raise ValueError(f"physics_hz must be a positive int, got {physics_hz!r}")
+        self.robot = RobotModel.from_urdf() if robot is None else robot
+        if self.robot.urdf_path is None:
+            raise ValueError("robot.urdf_path is None; RobotWorld needs a URDF to load")
+        self.num_robots = int(num_robots)
+        self.physics_hz = int(physics_hz)
+        self.dt = 1.0 / self.physics_hz
+        self.rng = np.random.default_rng(seed)
+        self._steps = 0
+        self._colors = tuple(ROBOT_COLORS[i % len(ROBOT_COLORS)] for i in range(self.num_robots))
+
+        client = p.connect(p.GUI if gui else p.DIRECT)
+        if client < 0:
+            raise RuntimeError("could not connect to a PyBullet physics server")
+        self._client = client
+        try:
+            self._build(Path(self.robot.urdf_path))
+        except BaseException:
+            self.close()
+            raise
+
+    def _build(self, urdf: Path) -> None:
+        cid = self._client
+        p.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=cid)
+        p.setTimeStep(self.dt, physicsClientId=cid)
+        self._plane = p.loadURDF(
+            str(Path(pybullet_data.getDataPath()) / "plane.urdf"), physicsClientId=cid
+        )
+        # Drop the checker texture: a plain ground keeps robot colours unambiguous.
+        p.changeVisualShape(
+            self._plane, -1, textureUniqueId=-1, rgbaColor=GROUND_RGBA, physicsClientId=cid
+        )
+        self._spawn_z = self.robot.wheel_radius  # the URDF puts the base origin on the axle
+        self._bodies: list[int] = []
+        for i in range(self.num_robots):
+            body = p.loadURDF(
+                str(urdf),
+                basePosition=(2.0 * i, 0.0, self._spawn_z),
+                flags=p.URDF_USE_INERTIA_FROM_FILE,
+                physicsClientId=cid,
+            )
+            self._bodies.append(body)
+            red, green, blue = self._colors[i]
+            p.changeVisualShape(
+                body, -1, rgbaColor=(red / 255, green / 255, blue / 255, 1.0), physicsClientId=cid
+            )
+
+        # Same URDF for every robot: look up the joints once on the first body.
+        names = {}
+        for j in range(p.getNumJoints(self._bodies[0], physicsClientId=cid)):
+            info = p.getJointInfo(self._bodies[0], j, physicsClientId=cid)
+            names[info[1].decode()] = (j, info)
+        missing = [n for n in (LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT) if n not in names]
+        if missing:
+            raise RuntimeError(f"{urdf}: joints {missing} not found; joints: {sorted(names)}")
+        self._wheels = [names[LEFT_WHEEL_JOINT][0], names[RIGHT_WHEEL_JOINT][0]]
+        # Motor torque limit from the URDF's <limit effort> (PyBullet's jointMaxForce).
+        self._wheel_force = [names[LEFT_WHEEL_JOINT][1][10], names[RIGHT_WHEEL_JOINT][1][10]]
+        if min(self._wheel_force) <= 0.0:
+            raise RuntimeError(f"{urdf}: wheel joints need a positive <limit effort>")
+        motorised = [
+            j
+            for j, info in names.values()
+            if info[2] in (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC) and j not in self._wheels
+        ]
+        for body in self._bodies:
+            # Bullet's default damping (0.04, linear + quadratic in speed) acts like air drag:
+            # at 9 m/s it costs 2 N m per wheel and, acting at the centre of mass, pitches the
+            # robot onto its caster and unloads the wheels. The model has no drag: turn it off.
+            p.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
+            # PyBullet gives revolute joints a default velocity motor; switch off any that are
+            # not wheels (the packaged robot has none: its casters are fixed joints).
+            for j in motorised:
+                p.setJointMotorControl2(
+                    body, j, p.VELOCITY_CONTROL, targetVelocity=0.0, force=0.0, physicsClientId=cid
+                )
+        self.set_wheel_speeds(np.zeros(self.num_robots), np.zeros(self.num_robots))
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def client_id(self) -> int:
+        """PyBullet physics client id of this world.
+
+        Raises
+        ------
+        RuntimeError
+            If the world is closed.
+        """
+        return self._cid()
+
+    @property
+    def body_ids(self) -> tuple[int, ...]:
+        """PyBullet body ids of the robots, in robot order."""
+        return tuple(self._bodies)
+
+    @property
+    def robot_colors(self) -> tuple[tuple[int, int, int], ...]:
+        """Chassis colour of each robot, RGB 0-255, in robot order."""
+        return self._colors
+
+    @property
+    def time(self) -> float:
+        """Simulated time since creation or the last :meth:`reset`, seconds."""
+        return self._steps * self.dt
+
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` has been called."""
+        return self._client is None
+
+    # ------------------------------------------------------------------ control
+    def substeps(self, control_period: float) -> int:
+        """Number of physics steps in one control period.
+
+        Parameters
+        ----------
+        control_period : float, seconds
+            Must be a positive integer multiple of ``1 / physics_hz`` (tolerance 1e-9 s).
+
+        Returns
+        -------
+        int
+            ``control_period * physics_hz``.
+
+        Raises
+        ------
+        ValueError
+            If the period is not positive or not a multiple of the physics step.
+        """
+        try:
+            period = float(control_period)
+        except (TypeError, ValueError):
+            raise ValueError(f"control_period must be a number, got {control_period!r}") from None
+        if not math.isfinite(period) or period <= 0.0:
+            raise ValueError(f"control_period must be positive, got {control_period!r}")
+        n = round(period * self.physics_hz)
+        if n < 1 or abs(n / self.physics_hz - period) > 1e-9:
+            raise ValueError(
+                f"control_period {period!r} s is not an integer multiple of the physics step "
+                f"1/{self.physics_hz} s; allowed: k/{self.physics_hz} s for integer k >= 1"
+            )
+        return int(n)
+
+    def reset(
+        self,
+        positions: ArrayLike,
+        headings: ArrayLike,
+        *,
+        speeds: ArrayLike | None = None,
+        yaw_rates: ArrayLike | None = None,
+    ) -> None:
+        """Place the robots and restart the clock.
+
+        Parameters
+        ----------
+        positions : (N, 2) array, metres
+            Base positions on the ground.
+        headings : (N,) array, radians
+            Yaw angles.
+        speeds : (N,) array, m/s, optional
+            Initial forward speeds; default 0 (at rest).
+        yaw_rates : (N,) array, rad/s, optional
+            Initial yaw rates; default 0.
+
+        Notes
+        -----
+        With ``speeds``/``yaw_rates`` the bodies, the wheel joints and the motor targets all
+        start consistent with rolling without slip, so a reference that is already moving
+        (e.g. the circle at 5 m/s) can be tracked from t = 0. Starting at rest under such a
+        reference asks for more grip than the tyres have and the robot skids.
+
+        Raises
+        ------
+        ValueError
+            On wrong shapes or non-finite values, or initial motion beyond the wheel limit.
+        """
+        cid = self._cid()
+        n = self.num_robots
+        xy = finite_array("positions", positions, (n, 2))
+        yaw = finite_array("headings", headings, (n,))
+        v = np.zeros(n) if speeds is None else finite_array("speeds", speeds, (n,))
+        w = np.zeros(n) if yaw_rates is None else finite_array("yaw_rates", yaw_rates, (n,))
+        half = 0.5 * self.robot.axle_length
+        wheel = np.stack(((v - w * half), (v + w * half)), axis=1) / self.robot.wheel_radius
+        if np.any(np.abs(wheel) > self.robot.max_wheel_speed):
+            raise ValueError(
+                f"speeds/yaw_rates need wheel speeds up to {np.abs(wheel).max():.1f} rad/s; "
+                f"allowed: |wheel speed| <= max_wheel_speed = {self.robot.max_wheel_speed} rad/s"
+            )
+        for i, body in enumerate(self._bodies):
+            quat = (0.0, 0.0, math.sin(0.5 * yaw[i]), math.cos(0.5 * yaw[i]))
+            pos = (float(xy[i, 0]), float(xy[i, 1]), self._spawn_z)
+            lin = (float(v[i] * math.cos(yaw[i])), float(v[i] * math.sin(yaw[i])), 0.0)
+            p.resetBasePositionAndOrientation(body, pos, quat, physicsClientId=cid)
+            p.resetBaseVelocity(body, lin, (0.0, 0.0, float(w[i])), physicsClientId=cid)
+            for j, rate in zip(self._wheels, wheel[i], strict=True):
+                p.resetJointState(body, j, 0.0, float(rate), physicsClientId=cid)
+        self.set_wheel_speeds(wheel[:, 0], wheel[:, 1])
+        self._steps = 0
+
+    def set_wheel_speeds(self, left: ArrayLike, right: ArrayLike) -> None:
+        """Set the wheel motor targets (held until the next call).
+
+        Parameters
+        ----------
+        left, right : (N,) arrays, rad/s
+            Wheel angular speeds; positive drives forward. Values beyond the URDF velocity
+            limit are clipped to it (the motor cannot go faster); use
+            :meth:`swarm_env.tracking.DFLTracker.wheel_speeds` to saturate without
+            distorting the path.
+
+        Raises
+        ------
+        ValueError
+            On wrong shapes or non-finite values.
+        """
+        cid = self._cid()
+        limit = self.robot.max_wheel_speed
+        wl = np.clip(finite_array("left", left, (self.num_robots,)), -limit, limit)
+        wr = np.clip(finite_array("right", right, (self.num_robots,)), -limit, limit)
+        for i, body in enumerate(self._bodies):
+            p.setJointMotorControlArray(
+                body,
+                self._wheels,
+                p.VELOCITY_CONTROL,
+                targetVelocities=(float(wl[i]), float(wr[i])),
+                forces=self._wheel_force,
+                physicsClientId=cid,
+            )
+
+    def step(self, n: int = 1) -> None:
+        """Advance the simulation by ``n`` physics steps of ``1 / physics_hz`` seconds.
+
+        Raises
+        ------
+        ValueError
+            If ``n`` is not a positive int.
+        """
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"n must be a positive int, got {n!r}")
+        cid = self._cid()
+        for _ in range(int(n)):
+            p.stepSimulation(physicsClientId=cid)
+        self._steps += int(n)
+
+    def state(self) -> RobotState:
+        """Current planar state of all robots (two PyBullet queries per robot).
+
+        Returns
+        -------
+        RobotState
+            New arrays owned by the caller.
+        """
+        cid = self._cid()
+        n = self.num_robots
+        pos = np.empty((n, 2))
+        quat = np.empty((n, 4))
+        vel = np.empty((n, 2))
+        yaw_rate = np.empty(n)
+        for i, body in enumerate(self._bodies):
+            xyz, q = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+            lin, ang = p.getBaseVelocity(body, physicsClientId=cid)
+            pos[i] = xyz[:2]
+            quat[i] = q
+            vel[i] = lin[:2]
+            yaw_rate[i] = ang[2]
+        qx, qy, qz, qw = quat.T
+        heading = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        return RobotState(position=pos, heading=heading, velocity=vel, yaw_rate=yaw_rate)
+
+    # ------------------------------------------------------------------ rendering
+    def camera_image(
+        self,
+        view_matrix: ArrayLike,
+        projection_matrix: ArrayLike,
+        width: int,
+        height: int,
+    ) -> NDArray[np.uint8]:
+        """Render the scene with PyBullet's TinyRenderer (works headless).
+
+        Parameters
+        ----------
+        view_matrix, projection_matrix : (4, 4) arrays
+            OpenGL-convention matrices acting on column vectors (world -> eye -> clip), as
+            built by :mod:`swarm_env.render`.
+        width, height : int
+            Image size, pixels.
+
+        Returns
+        -------
+        (height, width, 3) uint8 array
+            RGB image, row 0 at the top.
+
+        Raises
+        ------
+        ValueError
+            On non-(4, 4) matrices or non-positive sizes.
+        """
+        cid = self._cid()
+        view = finite_array("view_matrix", view_matrix, (4, 4))
+        proj = finite_array("projection_matrix", projection_matrix, (4, 4))
+        for name, size in (("width", width), ("height", height)):
+            if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
+                raise ValueError(f"{name} must be a positive int, got {size!r}")
+        # PyBullet takes the 16 entries in column-major order.
+        _, _, rgba, _, _ = p.getCameraImage(
+            int(width),
+            int(height),
+            viewMatrix=view.flatten(order="F").tolist(),
+            projectionMatrix=proj.flatten(order="F").tolist(),
+            renderer=p.ER_TINY_RENDERER,
+            flags=p.ER_NO_SEGMENTATION_MASK,
+            shadow=0,
+            lightDirection=(0.3, -0.4, 1.0),
+            lightAmbientCoeff=0.7,
+            lightDiffuseCoeff=0.35,
+            lightSpecularCoeff=0.0,
+            physicsClientId=cid,
+        )
+        image = np.asarray(rgba, dtype=np.uint8).reshape(int(height), int(width), 4)
+        return np.ascontiguousarray(image[:, :, :3])
+
+    # ------------------------------------------------------------------ lifetime
+    def close(self) -> None:
+        """Disconnect the physics client. Safe to call more than once."""
+        client, self._client = self._client, None
+        if client is None:
+            return
+        try:
+            if p.getConnectionInfo(physicsClientId=client)["isConnected"]:
+                p.disconnect(physicsClientId=client)
+        except p.error:  # already gone (e.g. the server was shut down elsewhere)
+            pass
+
+    def __enter__(self) -> RobotWorld:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: pybullet may already be torn down
+            pass
+
+    def __repr__(self) -> str:
+        status = "closed" if self.closed else f"client {self._client}"
+        return f"RobotWorld(num_robots={self.num_robots}, physics_hz={self.physics_hz}, {status})"
+
+    def _cid(self) -> int:
+        if self._client is None:
+            raise RuntimeError("RobotWorld is closed")
+        return self._client
+

@@ -1,0 +1,1 @@
+"""The paper's runs as frozen configurations and builders."""
