@@ -48,5 +48,5 @@ def test_invalid_params_raise_naming_field(kwargs, field, allowed):
 
 @pytest.mark.parametrize("name", [f.name for f in dataclasses.fields(ControllerGains)])
 def test_gains_must_be_positive(name):
-    with pytest.raises(ValueError, match=f"{name} must be > 0"):
+    with pytest.raises(ValueError, match=f"{name} must be a finite number > 0"):
         ControllerGains(**{name: 0.0})

@@ -23,12 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm_env.core.params import SwarmParams
+from swarm_env.errors import CoincidentMembersError
 
 __all__ = ["SwarmModel", "SwarmOutputs", "SwarmEvaluation", "CoincidentMembersError"]
-
-
-class CoincidentMembersError(ValueError):
-    """Two members share a position: the repulsion A / r^2 is undefined there."""
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SwarmParams", "ControllerGains", "check_options"]
+from swarm_env.errors import InvalidValueError
+from swarm_env.validation import positive_float
+
+__all__ = ["SwarmParams", "ControllerGains"]
 
 
 def _per_member(name: str, value: Any, num_members: int, *, positive: bool) -> np.ndarray:
@@ -23,33 +26,23 @@ def _per_member(name: str, value: Any, num_members: int, *, positive: bool) -> n
     if arr.ndim == 0:
         arr = np.full(num_members, float(arr))
     elif arr.shape != (num_members,):
-        raise ValueError(
+        raise InvalidValueError(
             f"{name} must be a scalar or an array of length num_members={num_members}, "
             f"got shape {arr.shape}"
         )
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+        raise InvalidValueError(f"{name} must be finite, got {arr.tolist()}")
     if positive and np.any(arr <= 0):
-        raise ValueError(f"{name} must be > 0 for every member, got {arr.tolist()}")
+        raise InvalidValueError(f"{name} must be > 0 for every member, got {arr.tolist()}")
     if not positive and np.any(arr < 0):
-        raise ValueError(f"{name} must be >= 0 for every member, got {arr.tolist()}")
+        raise InvalidValueError(f"{name} must be >= 0 for every member, got {arr.tolist()}")
     arr = arr.copy()
     arr.flags.writeable = False
     return arr
 
 
 def _nonneg_scalar(name: str, value: Any, *, positive: bool = False) -> float:
-    try:
-        val = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(val):
-        raise ValueError(f"{name} must be finite, got {val}")
-    if positive and val <= 0:
-        raise ValueError(f"{name} must be > 0, got {val}")
-    if val < 0:
-        raise ValueError(f"{name} must be >= 0, got {val}")
-    return val
+    return positive_float(name, value, allow_zero=not positive)
 
 
 _PER_MEMBER = (
@@ -114,10 +107,10 @@ class SwarmParams:
     def __post_init__(self) -> None:
         m = self.num_members
         if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 2:
-            raise ValueError(f"num_members must be an integer >= 2, got {m!r}")
+            raise InvalidValueError(f"num_members must be an integer >= 2, got {m!r}")
         d = self.dim
         if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1:
-            raise ValueError(f"dim must be an integer >= 1, got {d!r}")
+            raise InvalidValueError(f"dim must be an integer >= 1, got {d!r}")
         object.__setattr__(self, "num_members", int(m))
         object.__setattr__(self, "dim", int(d))
         setf = object.__setattr__
@@ -129,7 +122,7 @@ class SwarmParams:
         for name in ("center_weights", "energy_weights", "potential_weights"):
             setf(self, name, _per_member(name, getattr(self, name), m, positive=False))
         if self.center_weights.sum() <= 0:
-            raise ValueError(
+            raise InvalidValueError(
                 f"center_weights must have a positive sum, got {self.center_weights.tolist()}"
             )
 
@@ -150,7 +143,7 @@ class SwarmParams:
         for name in _PER_MEMBER:
             val = getattr(self, name)
             if np.ptp(val) > 0:
-                raise ValueError(
+                raise InvalidValueError(
                     f"{name} differs between members, so it cannot be resized from "
                     f"{self.num_members} to {num_members} members; pass a new SwarmParams"
                 )
@@ -213,12 +206,3 @@ class ControllerGains:
             object.__setattr__(
                 self, f.name, _nonneg_scalar(f.name, getattr(self, f.name), positive=True)
             )
-
-
-def check_options(kind: str, given: dict[str, Any], valid: set[str] | list[str]) -> None:
-    """Raise ``TypeError`` for unknown keyword options, listing the valid ones."""
-    unknown = sorted(set(given) - set(valid))
-    if unknown:
-        raise TypeError(
-            f"unknown {kind} option(s) {unknown}; valid options are {sorted(valid)}"
-        )

@@ -35,11 +35,12 @@ from gymnasium import spaces
 
 from swarm_env.allocation import AllocationResult, min_feasible_bound
 from swarm_env.core.model import CoincidentMembersError, SwarmEvaluation, SwarmModel
-from swarm_env.core.params import ControllerGains, SwarmParams, check_options
+from swarm_env.core.params import ControllerGains, SwarmParams
 from swarm_env.core.references import Reference, ReferenceSample
 from swarm_env.core.simulation import BoundSchedule
 from swarm_env.core.sliding import ControlOutput, SlidingController
 from swarm_env.output.colors import TAB10
+from swarm_env.validation import check_options, choice, positive_float
 
 __all__ = [
     "ACTION_MODES",
@@ -234,37 +235,6 @@ class PlantStep:
     extra: dict[str, Any]  # plant-specific info entries
 
 
-def positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
-    """``value`` as a finite float > 0 (or >= 0), else ValueError naming ``name``."""
-    try:
-        val = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if (
-        isinstance(value, bool)
-        or not math.isfinite(val)
-        or val < 0
-        or (val == 0 and not allow_zero)
-    ):
-        allowed = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} must be a finite number {allowed}, got {value!r}")
-    return val
-
-
-def positive_int(name: str, value: Any, minimum: int) -> int:
-    """``value`` as an int >= ``minimum``, else ValueError naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def choice(name: str, value: Any, allowed: tuple) -> Any:
-    """``value`` if it is one of ``allowed``, else ValueError listing them."""
-    if value not in allowed:
-        raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")
-    return value
-
-
 # ----------------------------------------------------------------------------- base env
 
 
@@ -324,13 +294,13 @@ class SwarmEnvBase(gym.Env):
             choice("render_mode", render_mode, (None, *RENDER_MODES))
         self.render_mode = render_mode
         self.action_mode = choice("action_mode", action_mode, ACTION_MODES)
-        self.residual_fraction = positive("residual_scale", residual_scale)
+        self.residual_fraction = positive_float("residual_scale", residual_scale)
         if not isinstance(compute_min_bound, (bool, np.bool_)):
             raise ValueError(f"compute_min_bound must be a bool, got {compute_min_bound!r}")
         self.compute_min_bound = bool(compute_min_bound)
         self.reward_weights = self._weights(reward_weights)
-        self.arena_radius = positive("arena_radius", arena_radius)
-        self.collision_distance = positive(
+        self.arena_radius = positive_float("arena_radius", arena_radius)
+        self.collision_distance = positive_float(
             "collision_distance", collision_distance, allow_zero=True
         )
         self.task = task
@@ -415,7 +385,7 @@ class SwarmEnvBase(gym.Env):
                 f"reward_weights has unknown key(s) {unknown}; valid keys are {sorted(weights)}"
             )
         for key, val in given.items():
-            weights[key] = positive(f"reward_weights[{key!r}]", val, allow_zero=True)
+            weights[key] = positive_float(f"reward_weights[{key!r}]", val, allow_zero=True)
         return weights
 
     def _observation_names(self) -> list[str]:
@@ -533,7 +503,7 @@ class SwarmEnvBase(gym.Env):
                 opts[key] = arr
         for key in ("temperature_target", "potential_target"):
             if key in opts:
-                opts[key] = positive(f"options[{key!r}]", opts[key])
+                opts[key] = positive_float(f"options[{key!r}]", opts[key])
         return opts
 
     def reset(

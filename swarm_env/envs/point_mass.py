@@ -8,11 +8,11 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageDraw
 
-from swarm_env.core.params import check_options
 from swarm_env.core.references import Reference
 from swarm_env.core.simulation import SwarmSimulation
-from swarm_env.envs.core import PALETTE, PlantStep, SwarmEnvBase, choice, positive_int
+from swarm_env.envs.core import PALETTE, PlantStep, SwarmEnvBase
 from swarm_env.envs.tasks import TASKS, circle_task, regulation_task
+from swarm_env.validation import check_options, choice, positive_int
 
 __all__ = ["EnergeticSwarmPointMassEnv"]
 

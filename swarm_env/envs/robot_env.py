@@ -7,14 +7,14 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.core.params import check_options
 from swarm_env.core.references import Reference
-from swarm_env.envs.core import PlantStep, SwarmEnvBase, positive_int
+from swarm_env.envs.core import PlantStep, SwarmEnvBase
 from swarm_env.envs.tasks import circle_task
 from swarm_env.robots.model import RobotModel
 from swarm_env.robots.two_loop import TwoLoop
 from swarm_env.robots.world import RobotWorld
 from swarm_env.scenarios.wmr_circle import WmrConfig, build_two_loop
+from swarm_env.validation import check_options, positive_int
 
 __all__ = ["EnergeticSwarmEnv"]
 

@@ -32,6 +32,8 @@ from typing import Any
 
 import yaml
 
+from swarm_env.errors import ConfigError
+
 __all__ = [
     "ALGOS",
     "ALGO_KEYS",
@@ -53,10 +55,6 @@ ALGOS = ("ppo", "sac")
 ENV_IDS = ("EnergeticSwarmPointMass-v0", "EnergeticSwarm-v0")
 #: ``policy_kwargs.activation_fn`` names and the torch.nn classes they stand for.
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
-
-
-class ConfigError(ValueError):
-    """A configuration file, section, key or value is not valid."""
 
 
 # ----------------------------------------------------------------------------- value checks

@@ -53,6 +53,7 @@ import numpy as np
 
 from swarm_env.rl.envs import make_env
 from swarm_env.rl.policies import PolicySpec, make_agent, parse_policies
+from swarm_env.validation import positive_int
 
 __all__ = [
     "METRICS",
@@ -304,12 +305,6 @@ class CompareResult:
     wall_time_s: float
 
 
-def _check_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
 class _Runner:
     """Runs policies on one env id, one env instance per action mode."""
 
@@ -434,10 +429,10 @@ def compare(
     from swarm_env.rl.config import check_env_id
 
     check_env_id(env_id)
-    episodes = _check_int("episodes", episodes, 1)
-    seed = _check_int("seed", seed, 0)
+    episodes = positive_int("episodes", episodes, 1)
+    seed = positive_int("seed", seed, 0)
     if steps is not None:
-        steps = _check_int("steps", steps, 1)
+        steps = positive_int("steps", steps, 1)
     specs = parse_policies(policies, action_mode)
     runner = _Runner(env_id, env_kwargs or {}, steps, success)
     seeds = [seed + k for k in range(episodes)]

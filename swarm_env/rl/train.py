@@ -32,6 +32,7 @@ import numpy as np
 
 from swarm_env.rl.config import ACTIVATIONS, TrainConfig, load_config
 from swarm_env.rl.envs import env_signature, make_env
+from swarm_env.validation import integer, positive_int
 
 __all__ = ["META_KEY", "TrainResult", "algo_class", "build_config", "train"]
 
@@ -201,18 +202,6 @@ def _info_logger(every: int) -> Any:
     return SwarmInfoLogger()
 
 
-def _check_steps(steps: Any) -> int:
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
-        raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
-    return int(steps)
-
-
-def _check_seed(seed: Any) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-    return int(seed)
-
-
 def train(
     algo: str,
     env_id: str,
@@ -273,8 +262,8 @@ def train(
     cfg = build_config(
         algo, env_id, action_mode, config=config, n_envs=n_envs, hyperparams=hyperparams
     )
-    total = _check_steps(cfg.run["n_timesteps"] if steps is None else steps)
-    seed = _check_seed(seed)
+    total = positive_int("steps", cfg.run["n_timesteps"] if steps is None else steps)
+    seed = integer("seed", seed, 0)
     run = cfg.run
     # build one env first: the env checks its own keywords (a clear error, no training)
     probe = make_env(

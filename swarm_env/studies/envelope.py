@@ -66,6 +66,7 @@ from swarm_env.core.params import ControllerGains, SwarmParams
 from swarm_env.core.references import Constant, Reference, Sinusoid
 from swarm_env.core.simulation import SwarmSimulation, initial_state
 from swarm_env.core.sliding import SlidingController
+from swarm_env.errors import StaleResultError
 from swarm_env.studies.sweep import SweepReport, run_sweep, write_json_atomic
 
 __all__ = [
@@ -1045,11 +1046,9 @@ def _sweep(jobs, fn, out, workers, ray, address, progress, desc) -> SweepReport:
             progress=progress,
             desc=desc,
         )
-    except ValueError as exc:
-        if "computed with other params" in str(exc):
-            # Settings changed since the stored points were computed.
-            raise ValueError(f"{exc} (or recompute with --fresh / fresh=True)") from None
-        raise
+    except StaleResultError as exc:
+        # Settings changed since the stored points were computed.
+        raise StaleResultError(f"{exc} (or recompute with --fresh / fresh=True)") from None
 
 
 def run_envelope(

@@ -50,6 +50,8 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from swarm_env.errors import StaleResultError
+
 __all__ = ["SweepReport", "run_sweep", "load_results", "write_json_atomic", "KEY_PATTERN"]
 
 #: Job keys become file names: letters, digits and ``._=+-``, not starting with a dot.
@@ -428,7 +430,7 @@ def run_sweep(
             pending.append((key, params))
             continue
         if stored.get("params") != params:
-            raise ValueError(
+            raise StaleResultError(
                 f"{path} was computed with other params than job {key!r} now has; "
                 "use a new output folder or delete the stale result"
             )

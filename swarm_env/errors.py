@@ -1,0 +1,50 @@
+"""Exception classes of swarm_env: catch these, never match an error's message text.
+
+Every class subclasses the built-in a caller would catch without knowing swarm_env
+(``ValueError`` for a bad value, ``TypeError`` for a bad keyword), so ``except ValueError``
+keeps working.
+
+=============================  ================================================
+:class:`SwarmEnvError`         base of every error raised on purpose here
+:class:`InvalidValueError`     an argument's value is not allowed (``ValueError``)
+:class:`UnknownOptionError`    an unknown keyword option (``TypeError``)
+:class:`CoincidentMembersError` two members share a position (``ValueError``)
+:class:`ConfigError`           a configuration file, key or value is not valid
+:class:`StaleResultError`      a saved result was computed with other settings
+=============================  ================================================
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "CoincidentMembersError",
+    "ConfigError",
+    "InvalidValueError",
+    "StaleResultError",
+    "SwarmEnvError",
+    "UnknownOptionError",
+]
+
+
+class SwarmEnvError(Exception):
+    """Base class of the errors swarm_env raises on purpose."""
+
+
+class InvalidValueError(SwarmEnvError, ValueError):
+    """An argument's value is not allowed; the message names it and what is allowed."""
+
+
+class UnknownOptionError(SwarmEnvError, TypeError):
+    """A keyword option is unknown; the message lists the valid ones."""
+
+
+class CoincidentMembersError(InvalidValueError):
+    """Two members share a position: the repulsion A / r^2 is undefined there."""
+
+
+class ConfigError(InvalidValueError):
+    """A configuration file, section, key or value is not valid."""
+
+
+class StaleResultError(InvalidValueError):
+    """A saved (resumable) result was computed with other settings than the ones asked for."""
