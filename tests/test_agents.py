@@ -415,7 +415,8 @@ def test_robot_smoke_train_and_transfer_table(pm_run, robot_run, tmp_path):
 @pytest.mark.slow
 def test_expert_row_matches_run_wmr_circle(tmp_path):
     from swarm_env.rl.evaluate import compare
-    from swarm_env.scenarios.wmr_circle import WmrConfig, run_wmr_circle
+    from swarm_env.scenarios.wmr_circle import WmrConfig
+    from swarm_env.studies.wmr_circle import run_wmr_circle
 
     res = compare(ROBOT, "expert", tmp_path, episodes=1, seed=2, steps=300, plot=False)
     mine = res.records["expert"][0].metrics

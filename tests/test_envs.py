@@ -207,7 +207,8 @@ def test_robot_env_reused_matches_fresh_and_alternating_envs_match_alone():
 
 @pytest.fixture(scope="module")
 def wmr_series():
-    from swarm_env.scenarios.wmr_circle import WmrConfig, run_wmr_circle
+    from swarm_env.scenarios.wmr_circle import WmrConfig
+    from swarm_env.studies.wmr_circle import run_wmr_circle
 
     return run_wmr_circle(WmrConfig(seed=2, duration=5), None, video=None).series
 

@@ -7,7 +7,8 @@ import pytest
 
 from swarm_env.cli import main
 from swarm_env.core.simulation import SwarmSimulation
-from swarm_env.scenarios.regulation import RegulationConfig, run_regulation
+from swarm_env.scenarios.regulation import RegulationConfig
+from swarm_env.studies.regulation import run_regulation
 
 REQUIRED = {
     "temperature_target",

@@ -1,4 +1,4 @@
-"""Resumable parallel sweeps (swarm_env.sweep): local processes, in-process and Ray."""
+"""Resumable parallel sweeps (swarm_env.studies.sweep): local processes, in-process and Ray."""
 
 import json
 import os

@@ -8,7 +8,8 @@ import pytest
 
 from swarm_env.cli import main
 from swarm_env.robots.two_loop import TwoLoopConfig
-from swarm_env.scenarios.wmr_circle import WmrConfig, run_wmr_circle
+from swarm_env.scenarios.wmr_circle import WmrConfig
+from swarm_env.studies.wmr_circle import run_wmr_circle
 
 WMR_KEYS = {
     "center_rmse_steady",

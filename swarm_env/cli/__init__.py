@@ -35,7 +35,8 @@ _members = int_at_least(2, "need at least 2 members, got {val}")
 
 def _cmd_run(args: argparse.Namespace) -> int:
     if args.scenario == "regulation":
-        from swarm_env.scenarios.regulation import RegulationConfig, run_regulation
+        from swarm_env.scenarios.regulation import RegulationConfig
+        from swarm_env.studies.regulation import run_regulation
 
         kwargs = {"seed": args.seed}
         if args.duration is not None:
@@ -54,7 +55,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
             "wall_time_s",
         )
     else:
-        from swarm_env.scenarios.wmr_circle import WmrConfig, run_wmr_circle
+        from swarm_env.scenarios.wmr_circle import WmrConfig
+        from swarm_env.studies.wmr_circle import run_wmr_circle
 
         kwargs = {"seed": args.seed}
         if args.duration is not None:

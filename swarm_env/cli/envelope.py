@@ -6,7 +6,7 @@
     energetic-swarm envelope-check --T 10 --J 12 --u-max 17 [--fit DIR/envelope.json]
                                    [--T-rate R --J-accel A] [--simulate]
 
-The work is in :mod:`swarm_env.envelope`; this module only parses and prints.
+The work is in :mod:`swarm_env.studies.envelope`; this module only parses and prints.
 ``envelope`` exits with 1 when a grid point failed; ``envelope-check`` exits with 0
 when the point is inside the envelope (and, with ``--simulate``, the closed loop
 stayed feasible), else 1.

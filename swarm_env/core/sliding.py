@@ -57,7 +57,7 @@ class SlidingController:
     Parameters
     ----------
     gains : ControllerGains, optional
-        Defaults documented in :class:`~swarm_env.params.ControllerGains`.
+        Defaults documented in :class:`~swarm_env.core.params.ControllerGains`.
     """
 
     def __init__(self, gains: ControllerGains | None = None) -> None:

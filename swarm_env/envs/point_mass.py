@@ -10,7 +10,8 @@ from PIL import Image, ImageDraw
 
 from swarm_env.core.references import Reference
 from swarm_env.core.simulation import SwarmSimulation
-from swarm_env.envs.core import PALETTE, PlantStep, SwarmEnvBase
+from swarm_env.envs.base import SwarmEnvBase
+from swarm_env.envs.spec import PALETTE, PlantStep
 from swarm_env.envs.tasks import TASKS, circle_task, regulation_task
 from swarm_env.validation import check_options, choice, positive_int
 
@@ -42,7 +43,7 @@ class EnergeticSwarmPointMassEnv(SwarmEnvBase):
     the swarm temperature T and the second derivative of the swarm potential J. The
     allocation turns nu into member forces u (``B u = nu``), the swarm model
     integrates them (RK4, u held over the step, disturbance evaluated inside). This is
-    the ``wmr-circle`` task of :mod:`swarm_env.wmr` without the robots
+    the ``wmr-circle`` task of :mod:`swarm_env.scenarios.wmr_circle` without the robots
     (``task="circle"``: center on (5 cos t, 5 sin t) m in the first two axes,
     d_i = 2 sin t N along x, QP allocation bounded by 25 N before 5 s and 17 N after,
     T_des = 1, J_des = 30 for M = 6) or the paper's regulation run
@@ -68,7 +69,7 @@ class EnergeticSwarmPointMassEnv(SwarmEnvBase):
     episodes (seeds 0-9), rounded up (circle: (10.97, 9.14, 8.30, 106) on
     ``EnergeticSwarm-v0`` and (9.41, 8.13, 9.05, 70.0) here, one scale for all center
     axes; regulation: (4.50, 4.63, 16.0, 911) here at M = 20); see
-    ``swarm_env.bench_env.expert_nu_percentiles`` and
+    ``benchmarks.envs.expert_nu_percentiles`` and
     :data:`swarm_env.envs.tasks.CIRCLE_ACTION_SCALE` for why not the 99.5th
     percentile. The J scale is for the paper's J_des and scales with J_des for other M.
 

@@ -8,7 +8,8 @@ from typing import Any
 import numpy as np
 
 from swarm_env.core.references import Reference
-from swarm_env.envs.core import PlantStep, SwarmEnvBase
+from swarm_env.envs.base import SwarmEnvBase
+from swarm_env.envs.spec import PlantStep
 from swarm_env.envs.tasks import circle_task
 from swarm_env.robots.model import RobotModel
 from swarm_env.robots.two_loop import TwoLoop
@@ -36,7 +37,7 @@ class EnergeticSwarmEnv(SwarmEnvBase):
 
     ## Description
 
-    The ``wmr-circle`` scenario of :mod:`swarm_env.wmr` as an environment: six
+    The ``wmr-circle`` scenario of :mod:`swarm_env.scenarios.wmr_circle` as an environment: six
     differential-drive robots carry the members of an energetic swarm whose center must
     follow (5 cos t, 5 sin t) m while every member feels d_i = 2 sin t N along x, with
     temperature T_des = 1 and potential J_des = 30. The agent drives the *virtual
@@ -63,7 +64,7 @@ class EnergeticSwarmEnv(SwarmEnvBase):
     The scales are the largest |nu| per channel that the expert (the sliding
     controller) asked over ten 30 s episodes (seeds 0-9), (10.97, 9.14, 8.30, 106),
     rounded up, one scale for both center axes
-    (``swarm_env.bench_env.expert_nu_percentiles``). The 99.5th percentile (9.32,
+    (``benchmarks.envs.expert_nu_percentiles``). The 99.5th percentile (9.32,
     6.76, 4.78, 86.3) was tried first: clipping the rare peaks (close passes) degraded
     the expert's T regulation, see :data:`swarm_env.envs.tasks.CIRCLE_ACTION_SCALE`.
     ``action_mode="residual"``:
@@ -150,9 +151,9 @@ class EnergeticSwarmEnv(SwarmEnvBase):
     ``gymnasium.make("EnergeticSwarm-v0", render_mode=None, action_mode="virtual",
     residual_scale=0.25, compute_min_bound=False, reward_weights=None,
     arena_radius=20.0, width=320, height=240, config=None)``. ``config`` is a
-    :class:`~swarm_env.wmr.WmrConfig` (default ``WmrConfig()``; its seed and duration
-    are not used). ``render_mode="rgb_array"`` renders the robots with TinyRenderer
-    (:func:`swarm_env.render.render_frame`, about 20 ms at 320 x 240) with the desired
+    :class:`~swarm_env.scenarios.wmr_circle.WmrConfig` (default ``WmrConfig()``; its seed
+    and duration are not used). ``render_mode="rgb_array"`` renders the robots with TinyRenderer
+    (:func:`swarm_env.output.render.render_frame`, about 20 ms at 320 x 240) with the desired
     path (grey), the desired center (white dot) and the robots' center with its recent
     path (black). Unknown keywords raise ``TypeError`` listing the valid ones; invalid
     values raise ``ValueError`` naming the argument.

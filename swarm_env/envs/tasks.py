@@ -1,12 +1,12 @@
 """The two tasks of the environments, built from the scenarios' own configurations.
 
 ``circle``
-    :class:`~swarm_env.wmr.WmrConfig` (the ``wmr-circle`` run): center on
+    :class:`~swarm_env.scenarios.wmr_circle.WmrConfig` (the ``wmr-circle`` run): center on
     ``(5 cos t, 5 sin t)`` (first two axes), ``2 sin t`` N along x on every member,
     QP allocation bounded by 25 N before 5 s and 17 N after, T_des = 1, J_des = 30
     for six members.
 ``regulation``
-    :class:`~swarm_env.scenarios.RegulationConfig` (the paper's first run): 20 members,
+    :class:`~swarm_env.scenarios.regulation.RegulationConfig` (the paper's first run): 20 members,
     center held at the origin, T_des = 1, J_des = 200, unbounded pinv allocation, no
     disturbance.
 
@@ -26,7 +26,7 @@ import numpy as np
 from swarm_env.core.params import SwarmParams
 from swarm_env.core.references import Circle, Constant, Reference
 from swarm_env.core.simulation import initial_state
-from swarm_env.envs.core import TaskSpec
+from swarm_env.envs.spec import TaskSpec
 from swarm_env.scenarios.regulation import RegulationConfig
 from swarm_env.scenarios.wmr_circle import WmrConfig
 
@@ -42,7 +42,7 @@ TASKS = ("circle", "regulation")
 
 #: Virtual input per unit action on the circle task: (center accel m/s^2 on every axis,
 #: T rate 1/s, J second derivative m^2/s^2 at J_des = 30). Measured with
-#: ``swarm_env.bench_env.expert_nu_percentiles`` over ten 30 s expert episodes (seeds
+#: ``benchmarks.envs.expert_nu_percentiles`` over ten 30 s expert episodes (seeds
 #: 0-9): largest |nu| per channel (10.97, 9.14, 8.30, 106) on ``EnergeticSwarm-v0`` and
 #: (9.41, 8.13, 9.05, 70.0) on the point-mass env, rounded up, one scale for all center
 #: axes. The 99.5th percentile, (9.32, 6.76, 4.78, 86.3), was tried first: clipping the

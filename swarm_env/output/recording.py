@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 from collections import defaultdict
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -123,3 +124,13 @@ def write_json(path: str | Path, data: dict[str, Any]) -> None:
         return v
 
     Path(path).write_text(json.dumps(clean(data), indent=2) + "\n")
+
+
+@dataclass
+class RunResult:
+    """A finished (or failed) run: metrics, time series and where files went."""
+
+    metrics: dict[str, Any]
+    series: dict[str, np.ndarray]
+    files: dict[str, str] = field(default_factory=dict)
+    error: str | None = None

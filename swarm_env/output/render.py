@@ -1,4 +1,4 @@
-"""Frame rendering of a :class:`~swarm_env.robots.RobotWorld` (pure: no file I/O).
+"""Frame rendering of a :class:`~swarm_env.robots.world.RobotWorld` (pure: no file I/O).
 
 The 3-D scene is drawn by PyBullet's TinyRenderer through
 :meth:`RobotWorld.camera_image`, which works without a display. TinyRenderer does not draw

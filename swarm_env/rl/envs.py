@@ -109,7 +109,7 @@ def make_env(
     Parameters
     ----------
     env_id : str
-        One of :data:`swarm_env.agents.config.ENV_IDS`.
+        One of :data:`swarm_env.rl.config.ENV_IDS`.
     action_mode : {"virtual", "residual"}
     env_kwargs : mapping, optional
         Further ``gymnasium.make`` keywords (checked by the env itself).

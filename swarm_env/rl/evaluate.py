@@ -14,7 +14,7 @@ Metrics (per episode)
 ---------------------
 The series are the states each action was taken at, ``t_k = k dt`` for the ``K``
 steps of the episode (as ``run_wmr_circle`` records its ticks), so on the robot env
-the expert's numbers are those of :func:`swarm_env.wmr.wmr_metrics` for the same seed
+the expert's numbers are those of :func:`swarm_env.studies.wmr_circle.wmr_metrics` for the same seed
 and duration:
 
 ``return``            sum of the env's rewards (default weights)
@@ -392,7 +392,7 @@ def compare(
     ----------
     env_id : str
     policies : str or list of str
-        ``expert,zero,random,PATH.zip`` (see :mod:`swarm_env.agents.policies`).
+        ``expert,zero,random,PATH.zip`` (see :mod:`swarm_env.rl.policies`).
     out : path
         Folder for ``comparison.md``, ``comparison.csv``, ``episodes.csv``,
         ``rollouts.npz``, ``errors.png`` (and ``transfer.csv``).

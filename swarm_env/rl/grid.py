@@ -1,4 +1,4 @@
-"""Training grids: every (algorithm, seed, action mode) through :func:`swarm_env.sweep.run_sweep`.
+"""Training grids: every (algorithm, seed, action mode) through the resumable sweep runner.
 
 Each job trains one run into ``OUT/runs/<algo>-<mode>-s<seed>/`` and returns a
 summary of its ``train.json``; ``run_sweep`` saves the summary as
@@ -140,7 +140,7 @@ def run_grid(
     address: str | None = None,
     progress: bool = True,
 ) -> GridResult:
-    """Train the whole grid through :func:`swarm_env.sweep.run_sweep` and tabulate it.
+    """Train the whole grid through :func:`swarm_env.studies.sweep.run_sweep` and tabulate it.
 
     Parameters
     ----------
@@ -155,7 +155,7 @@ def run_grid(
         Envs per run (default 1: the workers already fill the cores).
     config : path, optional
     hyperparams : mapping, optional
-        As for :func:`swarm_env.agents.train.train`.
+        As for :func:`swarm_env.rl.train.train`.
     workers : int, optional
         Local processes (default all cores) or local Ray CPUs.
     ray : bool

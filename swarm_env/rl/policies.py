@@ -33,8 +33,8 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
-from swarm_env.envs.core import ACTION_MODES
 from swarm_env.envs.expert import ExpertPolicy
+from swarm_env.envs.spec import ACTION_MODES
 from swarm_env.rl.envs import check_compatible
 
 __all__ = [

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from swarm_env.envs.core import CONTROL_HZ
+from swarm_env.envs.spec import CONTROL_HZ
 from swarm_env.rl.envs import make_env
 from swarm_env.rl.policies import PolicySpec, make_agent, parse_policies
 
@@ -95,7 +95,7 @@ def side_by_side_video(
     ----------
     env_id : str
     policy : str
-        A model ``PATH.zip`` (or any policy name of :mod:`swarm_env.agents.policies`).
+        A model ``PATH.zip`` (or any policy name of :mod:`swarm_env.rl.policies`).
     out : path
         ``.mp4`` or ``.gif`` (its folder is created).
     seed : int

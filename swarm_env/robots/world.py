@@ -324,7 +324,7 @@ class RobotWorld:
         left, right : (N,) arrays, rad/s
             Wheel angular speeds; positive drives forward. Values beyond the URDF velocity
             limit are clipped to it (the motor cannot go faster); use
-            :meth:`swarm_env.tracking.DFLTracker.wheel_speeds` to saturate without
+            :meth:`swarm_env.robots.tracking.DFLTracker.wheel_speeds` to saturate without
             distorting the path.
 
         Raises
@@ -400,7 +400,7 @@ class RobotWorld:
         ----------
         view_matrix, projection_matrix : (4, 4) arrays
             OpenGL-convention matrices acting on column vectors (world -> eye -> clip), as
-            built by :mod:`swarm_env.render`.
+            built by :mod:`swarm_env.output.render`.
         width, height : int
             Image size, pixels.
 

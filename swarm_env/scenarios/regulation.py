@@ -1,28 +1,25 @@
-"""The paper's runs as data, and the runner that logs their metrics.
+"""The paper's first run as data: its configuration and the closed loop it builds.
 
 ``regulation`` is the first simulation (Fig. 2): 20 members in 2-D, the center
 held at the origin, T and J regulated to 1.00 and 200.00 with the unconstrained
 pseudo-inverse allocation (32). ``wmr-circle`` (the six-robot run) lives in
-:mod:`swarm_env.wmr`.
+:mod:`swarm_env.scenarios.wmr_circle`; the runs that write files are in
+:mod:`swarm_env.studies`.
 """
 
 from __future__ import annotations
 
-import time
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass, field
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from swarm_env.core.model import SwarmModel
 from swarm_env.core.params import ControllerGains, SwarmParams
 from swarm_env.core.references import Reference
 from swarm_env.core.simulation import SwarmSimulation, initial_state
-from swarm_env.output.recording import Recorder, swarm_metrics, write_json
+from swarm_env.core.sliding import SlidingController
 
-__all__ = ["RegulationConfig", "RunResult", "run_regulation"]
+__all__ = ["RegulationConfig", "build_regulation"]
 
 
 @dataclass(frozen=True)
@@ -62,72 +59,22 @@ class RegulationConfig:
             object.__setattr__(self, "params", self.params.with_members(self.num_members))
 
 
-@dataclass
-class RunResult:
-    """A finished (or failed) run: metrics, time series and where files went."""
+def build_regulation(config: RegulationConfig) -> tuple[SwarmSimulation, Reference]:
+    """The closed loop of ``config``, reset to its seeded initial state.
 
-    metrics: dict[str, Any]
-    series: dict[str, np.ndarray]
-    files: dict[str, str] = field(default_factory=dict)
-    error: str | None = None
-
-
-def run_regulation(
-    config: RegulationConfig, out: str | Path | None = None, *, progress: bool = False
-) -> RunResult:
-    """Run the regulation scenario; write ``metrics.json``, ``series.npz`` and the plot.
-
-    A failure part-way keeps what finished: metrics of the steps done are written
-    with ``"error"`` set, and the exception is re-raised.
+    Returns
+    -------
+    sim : SwarmSimulation
+        Sliding laws + unbounded pseudo-inverse allocation at ``config.dt``.
+    reference : Reference
+        The constant targets (center at the origin).
     """
-    from swarm_env.output.plots import plot_regulation  # matplotlib only when files are written
-
     rng = np.random.default_rng(config.seed)
     model = SwarmModel(config.params)
     ref = Reference.regulation(config.temperature_target, config.potential_target, model.dim)
-    from swarm_env.core.sliding import SlidingController
-
     sim = SwarmSimulation(
         model, ref, controller=SlidingController(config.gains), dt=config.dt, allocation="pinv"
     )
     x0, v0 = initial_state(model.num_members, model.dim, rng)
     sim.reset(x0, v0)
-    steps = int(round(config.duration / config.dt))
-    rec = Recorder()
-    error = None
-    wall0 = time.perf_counter()
-    try:
-        for _ in tqdm(range(steps), desc="regulation", disable=not progress, leave=False):
-            step = sim.step()
-            rec.add_step(step, ref.center(step.t)[0])
-    except Exception as exc:  # keep what finished, then report
-        error = f"{type(exc).__name__}: {exc}"
-    wall = time.perf_counter() - wall0
-    series = rec.arrays()
-    metrics = swarm_metrics(
-        series,
-        temperature_target=config.temperature_target,
-        potential_target=config.potential_target,
-    )
-    metrics.update(
-        scenario="regulation",
-        sim_time_s=float(len(rec) * config.dt),
-        wall_time_s=wall,
-        seed=config.seed,
-        error=error,
-        config={k: v for k, v in asdict(config).items() if k not in ("params", "gains")},
-        params=config.params.to_dict(),
-        gains=asdict(config.gains),
-    )
-    result = RunResult(metrics, series, error=error)
-    if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        write_json(out / "metrics.json", metrics)
-        rec.save(out / "series.npz")
-        result.files = {"metrics": str(out / "metrics.json"), "series": str(out / "series.npz")}
-        if len(rec):
-            result.files["plot"] = str(plot_regulation(series, metrics, out / "regulation.png"))
-    if error is not None:
-        raise RuntimeError(f"regulation run failed after {len(rec)} steps: {error}")
-    return result
+    return sim, ref

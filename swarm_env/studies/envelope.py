@@ -40,7 +40,7 @@ The fits are least squares for (37), ``u_sat_min ~ c0 + c1 T + c2 J``, and its
 conservative version (c0 raised until every computed point lies on or below the
 plane), and for the tracking case (40) ``c0 + c1 T + c2 J + c3 T' + c4 J''`` over
 per-step samples of sinusoidal references. Grids run through
-:func:`swarm_env.sweep.run_sweep` (parallel, resumable, optionally on Ray).
+:func:`swarm_env.studies.sweep.run_sweep` (parallel, resumable, optionally on Ray).
 
 Units: T is kinetic energy per member (J with the default 1 kg members), J is
 ``1/2 sum alpha_i |x_i - xbar|^2`` (m^2 with alpha = 1), bounds are forces (N).
@@ -1070,7 +1070,7 @@ def run_envelope(
     out : path
         Output folder; per-point results go to ``out/results`` (resumable).
     workers, ray, address, progress
-        See :func:`swarm_env.sweep.run_sweep`.
+        See :func:`swarm_env.studies.sweep.run_sweep`.
     fresh : bool
         Delete stored per-point results first (otherwise finished points are reused).
     plot : bool

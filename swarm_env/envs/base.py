@@ -1,23 +1,10 @@
-"""Machinery shared by the energetic-swarm Gymnasium environments.
+"""The part of the swarm environments that does not depend on the plant.
 
-:class:`SwarmEnvBase` owns everything that does not depend on the plant: the
-normalised action and its conversion to the virtual input ``nu``, the observation,
-the reward and its terms, termination, ``info`` and the reset options. A subclass
-provides the plant (the PyBullet two-loop scheme or the bare swarm model) through
-five hooks (``_plant_reset``, ``_plant_step``, ``_plant_state``, ``_plant_close``,
-``_render_frame``).
-
-Two small adapters let the env drive the existing simulation without changing it:
-
-* :class:`ActionController` stands in for the :class:`SlidingController` inside the
-  :class:`SwarmSimulation`: it evaluates the sliding laws at the state the simulation
-  is at and returns either the agent's ``nu`` (virtual mode) or the laws' ``nu`` plus
-  the agent's residual (residual mode). A zero residual adds ``0.0``, so residual mode
-  with zero action is the scenario's own closed loop, bit for bit.
-* :class:`CachingSwarmModel` remembers its last :meth:`evaluate`. The env evaluates the
-  model at the post-step state for the observation; the next control step evaluates at
-  the very same state and gets the cached result, so a step costs one model evaluation,
-  as in the bare simulation loop.
+:class:`SwarmEnvBase` owns the normalised action and its conversion to the virtual input
+``nu``, the observation, the reward and its terms, termination, ``info`` and the reset
+options. A subclass provides the plant (the PyBullet two-loop scheme or the bare swarm
+model) through five hooks (``_plant_reset``, ``_plant_step``, ``_plant_state``,
+``_plant_close``, ``_render_frame``).
 
 This module imports no physics engine.
 """
@@ -25,217 +12,32 @@ This module imports no physics engine.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from swarm_env.allocation import AllocationResult, min_feasible_bound
-from swarm_env.core.model import CoincidentMembersError, SwarmEvaluation, SwarmModel
-from swarm_env.core.params import ControllerGains, SwarmParams
+from swarm_env.allocation import min_feasible_bound
+from swarm_env.core.model import CoincidentMembersError, SwarmEvaluation
 from swarm_env.core.references import Reference, ReferenceSample
-from swarm_env.core.simulation import BoundSchedule
-from swarm_env.core.sliding import ControlOutput, SlidingController
-from swarm_env.output.colors import TAB10
+from swarm_env.envs.adapters import ActionController, CachingReference, CachingSwarmModel
+from swarm_env.envs.spec import (
+    ACTION_MODES,
+    BOUND_REF,
+    CONTROL_HZ,
+    DEFAULT_REWARD_WEIGHTS,
+    EPISODE_SECONDS,
+    OBS_CLIP,
+    RENDER_MODES,
+    PlantStep,
+    TaskSpec,
+)
 from swarm_env.validation import check_options, choice, positive_float
 
-__all__ = [
-    "ACTION_MODES",
-    "CONTROL_HZ",
-    "DEFAULT_REWARD_WEIGHTS",
-    "EPISODE_SECONDS",
-    "MAX_EPISODE_STEPS",
-    "OBS_CLIP",
-    "ActionController",
-    "CachingReference",
-    "CachingSwarmModel",
-    "SwarmEnvBase",
-    "TaskSpec",
-]
+__all__ = ["SwarmEnvBase"]
 
-#: Control rate of both environments, Hz: one env step = one control tick = 1/60 s.
-CONTROL_HZ = 60
-#: Episode length used for the time feature and the registered TimeLimit, s.
-EPISODE_SECONDS = 30.0
-#: ``max_episode_steps`` of the registered environments (30 s at 60 Hz).
-MAX_EPISODE_STEPS = int(EPISODE_SECONDS * CONTROL_HZ)
-#: Every observation entry is clipped to ``[-OBS_CLIP, OBS_CLIP]`` (the Box bounds).
-OBS_CLIP = 10.0
-ACTION_MODES = ("virtual", "residual")
-RENDER_MODES = ("rgb_array",)
-#: Default reward weights; see the environments' docstrings for the formula.
-DEFAULT_REWARD_WEIGHTS: Mapping[str, float] = {
-    "center": 1.0,  # per m^2 of center error
-    "temperature": 1.0,  # per (T - T_des)^2
-    "potential": 1.0,  # per ((J - J_des) / J_des)^2
-    "effort": 1e-4,  # per N^2 of sum_k u_k^2
-    "saturation": 0.1,  # per step with an active force bound
-    "infeasible": 1.0,  # per step whose allocation missed B u = nu
-    "termination": 100.0,  # once, on the terminating step
-}
-#: Reference force for the bound feature: ``BOUND_REF / U(t)`` (0 when unbounded), N.
-BOUND_REF = 10.0
-#: Member colours (matplotlib tab10, RGB 0-255), cycled.
-PALETTE = TAB10
-
-
-# ----------------------------------------------------------------------------- adapters
-
-
-class CachingSwarmModel(SwarmModel):
-    """A :class:`SwarmModel` whose :meth:`evaluate` reuses its last result for the same state.
-
-    The cache holds one entry keyed by the values (not the identity) of ``x`` and ``v``:
-    :meth:`evaluate` is a pure function of them, so a hit returns exactly what a fresh
-    call would (the same object, which callers only read).
-    """
-
-    def __init__(self, params: SwarmParams) -> None:
-        super().__init__(params)
-        self._key_x: np.ndarray | None = None
-        self._key_v: np.ndarray | None = None
-        self._cached: SwarmEvaluation | None = None
-
-    def evaluate(self, x: np.ndarray, v: np.ndarray) -> SwarmEvaluation:
-        """Outputs, interaction, drift and B at ``(x, v)`` (cached; see the class doc)."""
-        kx, kv = self._key_x, self._key_v
-        if (
-            kx is not None
-            and kv is not None
-            and x.shape == kx.shape
-            and v.shape == kv.shape
-            and (x == kx).all()
-            and (v == kv).all()
-            and self._cached is not None
-        ):
-            return self._cached
-        ev = super().evaluate(x, v)
-        self._key_x = np.array(x, dtype=float)
-        self._key_v = np.array(v, dtype=float)
-        self._cached = ev
-        return ev
-
-
-class CachingReference:
-    """A :class:`Reference` whose :meth:`sample` reuses its last result for the same time.
-
-    The env samples the reference at the post-step time for the observation; the next
-    control step samples at the same time and gets the same (read-only) sample.
-    """
-
-    def __init__(self, reference: Reference) -> None:
-        self.reference = reference
-        self.center = reference.center
-        self.temperature = reference.temperature
-        self.potential = reference.potential
-        self._t: float | None = None
-        self._sample: ReferenceSample | None = None
-
-    def sample(self, t: float) -> ReferenceSample:
-        """The reference at ``t`` (s), cached."""
-        if t != self._t or self._sample is None:
-            self._sample = self.reference.sample(t)
-            self._t = t
-        return self._sample
-
-
-class ActionController:
-    """Drop-in for the simulation's controller that applies the agent's action.
-
-    Parameters
-    ----------
-    gains : ControllerGains
-        Gains of the wrapped :class:`SlidingController` (the scenario's).
-    mode : {"virtual", "residual"}
-        ``"virtual"``: the returned ``nu`` is :attr:`command`. ``"residual"``: it is the
-        sliding laws' ``nu`` plus :attr:`command`.
-    size : int
-        Length of nu, n + 2.
-
-    Attributes
-    ----------
-    base : SlidingController
-    command : (n + 2,) array
-        Set by the env before each control step.
-    """
-
-    def __init__(self, gains: ControllerGains, mode: str, size: int) -> None:
-        self.base = SlidingController(gains)
-        self.gains = gains
-        self.mode = mode
-        self.command = np.zeros(size)
-
-    def compute(self, ev: SwarmEvaluation, ref: ReferenceSample) -> ControlOutput:
-        """The sliding laws at ``ev``, with ``nu`` replaced or offset by :attr:`command`."""
-        out = self.base.compute(ev, ref)
-        # out.nu is a fresh array of this call: edit it in place (x + 0.0 == x exactly)
-        if self.mode == "virtual":
-            out.nu[:] = self.command
-        else:
-            np.add(out.nu, self.command, out=out.nu)
-        return out
-
-
-# ----------------------------------------------------------------------------- task
-
-
-@dataclass(frozen=True)
-class TaskSpec:
-    """Everything an environment needs to know about its task (internal).
-
-    Attributes
-    ----------
-    name : str
-    params : SwarmParams
-    gains : ControllerGains
-    make_reference : callable ``(T_des, J_des) -> Reference``
-    initial_state : callable ``rng -> (x, v)``, (M, n) arrays
-    disturbance : callable ``(t, M) -> (M, n)`` or None
-    bounds : BoundSchedule or None
-        None = unbounded pinv allocation.
-    temperature_target, potential_target : float
-        Default T_des, J_des.
-    action_scale : (n + 2,) array
-        nu per unit action (m/s^2, 1/s, J units / s^2).
-    phase_rate : float, rad/s
-        Angular rate of the phase features (the circle's).
-    path : (K, 2) array or None
-        Desired center path (first two axes), for rendering.
-    view_radius : float, m
-        Half-width of the rendered ground area around the origin.
-    """
-
-    name: str
-    params: SwarmParams
-    gains: ControllerGains
-    make_reference: Callable[[float, float], Reference]
-    initial_state: Callable[[np.random.Generator], tuple[np.ndarray, np.ndarray]]
-    disturbance: Callable[[float, int], np.ndarray] | None
-    bounds: BoundSchedule | None
-    temperature_target: float
-    potential_target: float
-    action_scale: np.ndarray
-    phase_rate: float
-    path: np.ndarray | None
-    view_radius: float
-
-
-@dataclass
-class PlantStep:
-    """What one plant step reports back to :class:`SwarmEnvBase` (internal)."""
-
-    u: np.ndarray  # (M, n) force held over the step, N
-    nu: np.ndarray  # (n + 2,) virtual input asked of the allocation
-    allocation: AllocationResult
-    bound: float | None  # N, None = unbounded
-    effectiveness: np.ndarray  # B at the step's start, for the optional LP
-    extra: dict[str, Any]  # plant-specific info entries
-
-
-# ----------------------------------------------------------------------------- base env
 
 
 class SwarmEnvBase(gym.Env):
