@@ -9,8 +9,9 @@ The command line wraps the same checks as argparse types (:mod:`swarm_env.cli.ar
 
 from __future__ import annotations
 
+import argparse
 import math
-from collections.abc import Collection, Iterable, Mapping
+from collections.abc import Callable, Collection, Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from swarm_env.errors import InvalidValueError, UnknownOptionError
 
 __all__ = [
+    "arg_type",
     "check_options",
     "choice",
     "finite_array",
@@ -163,3 +165,29 @@ def check_options(
         raise UnknownOptionError(
             f"unknown {kind} option(s) {unknown}; valid options are {sorted(valid)}"
         )
+
+
+def arg_type(
+    check: Callable[..., Any], *args: Any, parse: Callable[[str], Any] = float, **kwargs: Any
+) -> Callable[[str], Any]:
+    """An argparse ``type=`` running ``check(name, parse(text), *args, **kwargs)``.
+
+    ``parse`` turns the command-line text into a number first (``float`` or ``int``); a
+    failure of either step becomes ``argparse.ArgumentTypeError`` with the check's message,
+    so the command line and the library reject a value in the same words.
+    """
+
+    def convert(text: str) -> Any:
+        try:
+            value = parse(text)
+        except ValueError:
+            kind = "an integer" if parse is int else "a number"
+            raise argparse.ArgumentTypeError(f"expected {kind}, got {text!r}") from None
+        try:
+            return check("value", value, *args, **kwargs)
+        except InvalidValueError as exc:
+            message = str(exc).replace("value must be", "expected")
+            raise argparse.ArgumentTypeError(message) from None
+
+    convert.__name__ = getattr(check, "__name__", "value")  # argparse names it in errors
+    return convert

@@ -1,33 +1,38 @@
-"""argparse value types shared by the ``energetic-swarm`` subcommands."""
+"""argparse value types shared by the ``energetic-swarm`` subcommands.
+
+They are :func:`swarm_env.validation.arg_type` around the library's own checks, so the
+command line refuses a value in the same words as the Python API.
+"""
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
 
+from swarm_env.validation import arg_type, integer
+from swarm_env.validation import positive_float as _positive_float
+
+__all__ = ["int_at_least", "positive_float"]
+
 
 def int_at_least(minimum: int, message: str | None = None) -> Callable[[str], int]:
-    """An argparse type: an integer >= ``minimum``; ``message`` formats ``{val}`` otherwise."""
+    """An argparse type: an integer >= ``minimum``; ``message`` (formatting ``{val}``)
+    replaces the standard wording for an integer below it."""
+    check = arg_type(integer, minimum, parse=int)
+    if message is None:
+        return check
 
     def parse(text: str) -> int:
         try:
-            val = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if val < minimum:
-            msg = message or f"expected an integer >= {minimum}, got {{val}}"
-            raise argparse.ArgumentTypeError(msg.format(val=val))
-        return val
+            return check(text)
+        except argparse.ArgumentTypeError:
+            val = int(text) if text.lstrip("+-").isdigit() else None
+            if val is None:
+                raise
+            raise argparse.ArgumentTypeError(message.format(val=val)) from None
 
     return parse
 
 
-def positive_float(text: str) -> float:
-    """An argparse type: a number > 0."""
-    try:
-        val = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not val > 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text}")
-    return val
+#: An argparse type: a number > 0.
+positive_float = arg_type(_positive_float)

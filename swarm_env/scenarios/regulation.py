@@ -18,6 +18,7 @@ from swarm_env.core.params import ControllerGains, SwarmParams
 from swarm_env.core.references import Reference
 from swarm_env.core.simulation import SwarmSimulation, initial_state
 from swarm_env.core.sliding import SlidingController
+from swarm_env.validation import positive_float, positive_int
 
 __all__ = ["RegulationConfig", "build_regulation"]
 
@@ -53,8 +54,9 @@ class RegulationConfig:
     gains: ControllerGains = field(default_factory=ControllerGains)
 
     def __post_init__(self) -> None:
-        if not self.duration > 0:
-            raise ValueError(f"duration must be > 0 seconds, got {self.duration}")
+        object.__setattr__(self, "duration", positive_float("duration", self.duration))
+        object.__setattr__(self, "dt", positive_float("dt", self.dt))
+        object.__setattr__(self, "num_members", positive_int("num_members", self.num_members, 2))
         if self.params.num_members != self.num_members:
             object.__setattr__(self, "params", self.params.with_members(self.num_members))
 

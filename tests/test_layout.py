@@ -1,0 +1,247 @@
+"""The package's architecture rules, read from the source (no module is imported here).
+
+* Layers import downwards only (lazy imports inside functions and ``TYPE_CHECKING``
+  imports count too), and no two modules import each other, directly or in a ring.
+* No module is longer than 600 lines.
+* PyBullet is imported by ``swarm_env/robots/world.py`` alone.
+* Every layer checks its arguments through :mod:`swarm_env.validation`.
+* Error classes live in :mod:`swarm_env.errors`; no code matches an error's message text.
+"""
+
+from __future__ import annotations
+
+import ast
+from collections import defaultdict
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "swarm_env"
+MAX_LINES = 600
+
+#: Layer of each subpackage / base module; a module may import its own layer or lower.
+LAYERS = {
+    "swarm_env.errors": 0,
+    "swarm_env.validation": 0,
+    "swarm_env.assets": 0,
+    "swarm_env.agents": 0,
+    "swarm_env.allocation": 1,
+    "swarm_env.core": 2,
+    "swarm_env.output": 3,
+    "swarm_env.robots": 4,
+    "swarm_env.scenarios": 5,
+    "swarm_env.envs": 6,
+    "swarm_env.studies": 7,
+    "swarm_env.rl": 8,
+    "swarm_env.cli": 9,
+    "swarm_env": 10,  # the package root re-exports the public API
+}
+NUMPY_LAYERS = ("swarm_env.allocation", "swarm_env.core")
+ENGINE_MODULE = "swarm_env.robots.world"
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _modules() -> dict[str, Path]:
+    found = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
+    assets = ROOT / "assets" / "__init__.py"
+    found["swarm_env.assets"] = assets
+    return found
+
+
+MODULES = _modules()
+
+
+def _imports(name: str, path: Path) -> set[str]:
+    """Every module ``name`` imports (anywhere in the file), resolved to known modules."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    is_pkg = path.name == "__init__.py"
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        targets: list[str] = []
+        if isinstance(node, ast.Import):
+            targets = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = name.split(".") if is_pkg else name.split(".")[:-1]
+                anchor = anchor[: len(anchor) - (node.level - 1)]
+                base = ".".join(anchor + ([base] if base else []))
+            targets = [f"{base}.{alias.name}" for alias in node.names] + [base]
+        for target in targets:
+            # the longest known module the import names
+            while target and target not in MODULES:
+                target = target.rpartition(".")[0]
+            if target and target != name and not name.startswith(target + "."):
+                out.add(target)
+    return out
+
+
+GRAPH = {name: _imports(name, path) for name, path in MODULES.items()}
+
+
+def _layer(name: str) -> int:
+    while name not in LAYERS:
+        name = name.rpartition(".")[0]
+    return LAYERS[name]
+
+
+def test_every_module_has_a_layer():
+    for name in MODULES:
+        assert _layer(name) >= 0
+
+
+def test_imports_point_down_only():
+    upward = sorted(
+        f"{src} (layer {_layer(src)}) imports {dst} (layer {_layer(dst)})"
+        for src, dsts in GRAPH.items()
+        for dst in dsts
+        if _layer(dst) > _layer(src)
+    )
+    assert not upward, "\n".join(upward)
+
+
+def test_no_import_cycles():
+    # Tarjan's strongly connected components; any component of size > 1 is a cycle
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in GRAPH[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for v in GRAPH:
+        if v not in index:
+            visit(v)
+    assert not cycles, cycles
+
+
+def test_layer_rules_catch_a_violation():
+    # the checks above must be able to fail: an upward and a cyclic edge are seen
+    GRAPH["swarm_env.core.model"].add("swarm_env.envs.base")
+    try:
+        with pytest.raises(AssertionError):
+            test_imports_point_down_only()
+        GRAPH["swarm_env.allocation"].add("swarm_env.core.simulation")
+        with pytest.raises(AssertionError):
+            test_no_import_cycles()
+    finally:
+        GRAPH["swarm_env.core.model"].discard("swarm_env.envs.base")
+        GRAPH["swarm_env.allocation"].discard("swarm_env.core.simulation")
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_module_length(name):
+    lines = MODULES[name].read_text().count("\n")
+    assert lines <= MAX_LINES, f"{name} has {lines} lines (at most {MAX_LINES})"
+
+
+def test_numpy_layers_never_import_the_engine_or_anything_above():
+    for src, dsts in GRAPH.items():
+        if src.startswith(NUMPY_LAYERS):
+            assert all(_layer(d) <= _layer(src) for d in dsts), (src, dsts)
+    importers = sorted(
+        name
+        for name, path in MODULES.items()
+        if any(
+            (isinstance(n, ast.Import) and any(a.name.split(".")[0] == "pybullet" for a in n.names))
+            or (isinstance(n, ast.ImportFrom) and (n.module or "").split(".")[0] == "pybullet")
+            for n in ast.walk(ast.parse(path.read_text()))
+        )
+    )
+    assert importers == [ENGINE_MODULE]
+
+
+def test_every_layer_uses_the_shared_argument_checks():
+    users = defaultdict(set)
+    for src, dsts in GRAPH.items():
+        if "swarm_env.validation" in dsts:
+            users[_layer(src)].add(src)
+    layers_with_code = {
+        _layer(n)
+        for n in MODULES
+        if _layer(n) not in (0, LAYERS["swarm_env"]) and MODULES[n].stat().st_size > 0
+    }
+    missing = sorted(
+        name for name, rank in LAYERS.items() if rank in layers_with_code - set(users)
+    )
+    assert not missing, f"layers without swarm_env.validation: {missing}"
+
+
+def _exception_classes() -> list[tuple[str, str]]:
+    found = []
+    for name, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ClassDef):
+                bases = {ast.unparse(b).rpartition(".")[2] for b in node.bases}
+                if any(b.endswith(("Error", "Exception", "Warning")) for b in bases):
+                    found.append((name, node.name))
+    return found
+
+
+def test_error_classes_live_in_errors_module():
+    stray = [(m, c) for m, c in _exception_classes() if m != "swarm_env.errors"]
+    assert not stray, stray
+
+
+def test_error_classes_are_builtin_catchable():
+    import swarm_env.errors as errors
+
+    for _, cls_name in _exception_classes():
+        cls = getattr(errors, cls_name)
+        if cls is errors.SwarmEnvError:
+            continue
+        assert issubclass(cls, (ValueError, TypeError, RuntimeError, Warning)), cls_name
+
+
+def test_no_code_matches_error_messages():
+    offenders = []
+    for name, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.ExceptHandler) or node.name is None:
+                continue
+            for inner in ast.walk(node):
+                # `... in str(exc)`, `str(exc).startswith(...)`, `exc.args[0] == ...`
+                if (
+                    isinstance(inner, ast.Call)
+                    and ast.unparse(inner.func) == "str"
+                    and len(inner.args) == 1
+                    and ast.unparse(inner.args[0]) == node.name
+                ):
+                    parent_is_format = False
+                    for outer in ast.walk(node):
+                        if isinstance(outer, ast.FormattedValue) and inner in ast.walk(outer):
+                            parent_is_format = True
+                    compared = any(
+                        isinstance(c, ast.Compare) and inner in ast.walk(c) for c in ast.walk(node)
+                    )
+                    if compared and not parent_is_format:
+                        offenders.append(f"{name}:{inner.lineno}")
+    assert not offenders, offenders
