@@ -118,3 +118,11 @@ def test_disturbance_is_rejected_within_layer_bound():
     errs = [np.linalg.norm(sim.step().control.center_error) for _ in range(2000)]
     bound = gains.center_layer * 2.0 / (gains.center_gain * gains.center_lambda)
     assert max(errs[-1000:]) <= 1.2 * bound
+
+
+def test_sat_is_identity_inside_the_unit_layer_and_the_sign_outside():
+    from swarm_env.core.sliding import sat
+
+    s = np.array([-3.0, -1.0, -0.25, 0.0, 0.5, 1.0, 7.0])
+    np.testing.assert_array_equal(sat(s), [-1.0, -1.0, -0.25, 0.0, 0.5, 1.0, 1.0])
+    assert sat(0.3) == 0.3

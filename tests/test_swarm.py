@@ -164,3 +164,32 @@ def test_bad_state_shape_names_argument():
     model = SwarmModel(SwarmParams(num_members=4))
     with pytest.raises(ValueError, match=r"x must have shape \(4, 2\)"):
         model.interaction(np.zeros((3, 2)))
+
+
+def test_acceleration_is_eq1_term_by_term_with_unequal_masses_and_disturbance():
+    """m_i a_i = h_i (u_in_i + u_i) - b_i v_i + d_i, member by member, pair sum written out."""
+    rng = np.random.default_rng(11)
+    m, dim = 5, 2
+    params = hetero_params(m, dim, rng)
+    model = SwarmModel(params)
+    x, v = random_state(m, dim, rng)
+    u = rng.normal(size=(m, dim))
+    d = rng.normal(scale=2.0, size=(m, dim))
+    a = model.acceleration(x, v, u, d)
+    for i in range(m):
+        u_in = np.zeros(dim)
+        for j in range(m):
+            if j != i:
+                r = np.linalg.norm(x[i] - x[j])
+                u_in += (params.repulsion / r**2 - params.attraction / r) * (x[i] - x[j])
+        rhs = params.input_gain[i] * (u_in + u[i]) - params.damping[i] * v[i] + d[i]
+        np.testing.assert_allclose(params.mass[i] * a[i], rhs, rtol=1e-12, atol=1e-12)
+
+
+def test_potential_rate_is_the_time_derivative_of_the_potential():
+    rng = np.random.default_rng(12)
+    model = SwarmModel(hetero_params(6, 3, rng))
+    x, v = random_state(6, 3, rng)
+    h = 1e-6
+    fd = (model.outputs(x + h * v, v).potential - model.outputs(x - h * v, v).potential) / (2 * h)
+    np.testing.assert_allclose(model.outputs(x, v).potential_rate, fd, rtol=1e-7)
