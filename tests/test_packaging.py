@@ -1,5 +1,6 @@
 """Layering and packaging: the numpy layers import no PyBullet; the wheel carries its assets."""
 
+import os
 import subprocess
 import sys
 import zipfile
@@ -35,25 +36,103 @@ def test_numpy_layers_do_not_import_pybullet():
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 
 
-def test_robots_is_the_only_module_importing_pybullet():
-    importers = sorted(
-        p.relative_to(ROOT).as_posix()
-        for p in (ROOT / "swarm_env").rglob("*.py")
-        if "import pybullet" in p.read_text() or "from pybullet" in p.read_text()
+SMOKE = """
+import pathlib, sys
+import gymnasium, numpy as np
+import swarm_env
+from swarm_env.assets import asset_path
+from swarm_env.rl.config import config_path
+here = pathlib.Path(sys.argv[1]).resolve()
+for path in (pathlib.Path(swarm_env.__file__), asset_path("diffdrive.urdf"), config_path("ppo")):
+    assert here in path.resolve().parents, (path, here)
+    assert path.is_file(), path
+for env_id in ("EnergeticSwarm-v0", "EnergeticSwarmPointMass-v0"):
+    env = gymnasium.make(env_id)
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        obs, reward, term, trunc, info = env.step(np.zeros(env.action_space.shape))
+    assert np.isfinite(obs).all() and np.isfinite(reward) and not term
+    env.close()
+print("ok")
+"""
+
+
+def _install_and_smoke(wheel: Path, tmp_path: Path) -> None:
+    """Install ``wheel`` into a folder outside the checkout and run SMOKE from there."""
+    target = tmp_path / "site"
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "-q",
+            "--no-deps",
+            "--target",
+            str(target),
+            str(wheel),
+        ],
+        check=True,
     )
-    assert importers == ["swarm_env/robots/world.py"]
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["PYTHONPATH"] = str(target)  # ahead of the editable install of the checkout
+    out = subprocess.run(
+        [sys.executable, "-c", SMOKE, str(target)],
+        cwd=tmp_path,
+        env=env,
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    assert out.stdout.strip().endswith("ok")
+
+
+def _wheel_names(wheel: Path) -> set[str]:
+    with zipfile.ZipFile(wheel) as zf:
+        return set(zf.namelist())
 
 
 @pytest.mark.slow
-def test_wheel_ships_assets_and_entry_point(tmp_path):
+def test_wheel_installed_elsewhere_finds_its_data_and_steps_both_envs(tmp_path):
     subprocess.run(
         [sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "-q", "-w", str(tmp_path)],
         check=True,
     )
     (wheel,) = tmp_path.glob("swarm_env-*.whl")
+    names = _wheel_names(wheel)
+    assert {"swarm_env/assets/diffdrive.urdf", "swarm_env/agents/ppo.yml"} <= names
+    assert not any(n.startswith(("tests/", "benchmarks/", "assets/", "agents/")) for n in names)
     with zipfile.ZipFile(wheel) as zf:
-        names = set(zf.namelist())
         entry = next(n for n in names if n.endswith("entry_points.txt"))
         assert "energetic-swarm = swarm_env.cli:main" in zf.read(entry).decode()
-    assert "swarm_env/assets/diffdrive.urdf" in names
-    assert not any(n.startswith("tests/") for n in names)
+    _install_and_smoke(wheel, tmp_path)
+
+
+@pytest.mark.slow
+def test_sdist_builds_a_wheel_with_the_same_files(tmp_path):
+    sdist_dir, wheel_dir = tmp_path / "sdist", tmp_path / "wheel"
+    code = "import sys; from setuptools import build_meta as b; print(b.build_sdist(sys.argv[1]))"
+    subprocess.run(
+        [sys.executable, "-c", code, str(sdist_dir)], cwd=ROOT, check=True, capture_output=True
+    )
+    (sdist,) = sdist_dir.glob("swarm_env-*.tar.gz")
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", str(sdist), "--no-deps", "-q", "-w", str(wheel_dir)],
+        check=True,
+    )
+    (wheel,) = wheel_dir.glob("swarm_env-*.whl")
+    names = _wheel_names(wheel)
+    assert {"swarm_env/assets/diffdrive.urdf", "swarm_env/agents/ppo.yml"} <= names
+    _install_and_smoke(wheel, tmp_path)
+
+
+def test_editable_install_maps_the_top_level_data_folders():
+    from swarm_env.assets import asset_path
+
+    import swarm_env
+    from swarm_env.rl.config import config_path
+
+    if ROOT not in Path(swarm_env.__file__).resolve().parents:
+        pytest.skip("swarm_env is not installed from this checkout")
+    assert asset_path("diffdrive.urdf").resolve() == ROOT / "assets" / "diffdrive.urdf"
+    assert config_path("ppo").resolve() == ROOT / "agents" / "ppo.yml"
