@@ -531,3 +531,25 @@ def test_robot_env_reset_builds_a_new_world_and_close_disconnects():
     env.close()
     assert not pybullet.getConnectionInfo(physicsClientId=cid)["isConnected"]
     assert env.unwrapped.client_id is None
+
+
+# ----------------------------------------------------------------------------- pickling
+
+
+@pytest.mark.parametrize("task", ["circle", "regulation"])
+@pytest.mark.parametrize("size", [{}, {"num_members": 10}, {"dim": 3}])
+def test_tasks_pickle_and_unpickled_tasks_draw_and_refer_alike(task, size):
+    import pickle
+
+    from swarm_env.envs.tasks import circle_task, regulation_task
+
+    spec = (circle_task if task == "circle" else regulation_task)(**size)
+    copy = pickle.loads(pickle.dumps(spec))
+    a = spec.initial_state(np.random.default_rng(4))
+    b = copy.initial_state(np.random.default_rng(4))
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    for t in (0.0, 1.3):
+        ra = spec.make_reference(1.5, 40.0).sample(t)
+        rb = copy.make_reference(1.5, 40.0).sample(t)
+        assert same(vars(ra), vars(rb))
+        assert ra.temperature == 1.5 and ra.potential == 40.0

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -34,6 +36,9 @@ __all__ = [
     "TASKS",
     "CIRCLE_ACTION_SCALE",
     "REGULATION_ACTION_SCALE",
+    "BallStart",
+    "CircleReference",
+    "RegulationReference",
     "circle_task",
     "regulation_task",
 ]
@@ -52,6 +57,62 @@ CIRCLE_ACTION_SCALE = (12.0, 10.0, 120.0)
 #: The same for the regulation task at M = 20, J_des = 200 (point-mass env, seeds 0-9):
 #: largest |nu| (4.50, 4.63, 16.0, 911), rounded up.
 REGULATION_ACTION_SCALE = (5.0, 16.0, 1000.0)
+
+
+@dataclass(frozen=True)
+class CircleReference:
+    """``(T_des, J_des) -> Reference``: the center on ``circle``, constant T_des and J_des.
+
+    A module-level frozen dataclass (not a closure), so a task and the env holding it
+    pickle.
+    """
+
+    circle: Circle
+
+    def __call__(self, temperature: float, potential: float) -> Reference:
+        return Reference(self.circle, Constant(float(temperature)), Constant(float(potential)))
+
+
+@dataclass(frozen=True)
+class RegulationReference:
+    """``(T_des, J_des) -> Reference``: the center held at the origin of ``dim`` axes."""
+
+    dim: int
+
+    def __call__(self, temperature: float, potential: float) -> Reference:
+        return Reference.regulation(float(temperature), float(potential), self.dim)
+
+
+@dataclass(frozen=True)
+class BallStart:
+    """``rng -> (x, v)``: :func:`initial_state` in a ball around the path's start.
+
+    Attributes
+    ----------
+    num_members, dim : int
+    radius, min_distance : float, m
+    path : Circle or None
+        The ball is centred on ``path(0)`` and the velocities spread around its rate;
+        None: the origin, at rest.
+    """
+
+    num_members: int
+    dim: int
+    radius: float
+    min_distance: float = 0.5
+    path: Circle | None = None
+
+    def __call__(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        if self.path is None:
+            return initial_state(
+                self.num_members, self.dim, rng, radius=self.radius,
+                min_distance=self.min_distance,
+            )  # fmt: skip
+        pos, vel, _ = self.path(0.0)
+        return initial_state(
+            self.num_members, self.dim, rng, radius=self.radius,
+            min_distance=self.min_distance, center=pos, velocity=vel,
+        )  # fmt: skip
 
 
 def _scale(values: tuple[float, float, float], dim: int, j_factor: float) -> np.ndarray:
@@ -103,19 +164,11 @@ def circle_task(config: Any = None, *, num_members: int | None = None, dim: int 
     direction = tuple(config.disturbance.direction) + (0.0,) * (dim - 2)
     disturbance = dataclasses.replace(config.disturbance, direction=direction[:dim])
 
-    def make_reference(temperature: float, potential: float) -> Reference:
-        return Reference(circle, Constant(float(temperature)), Constant(float(potential)))
-
+    init: Callable[[np.random.Generator], tuple[np.ndarray, np.ndarray]]
     if m == m0 and dim == 2:
         init = config.initial_state  # exactly the wmr-circle run's draw
     else:
-        spread = _spread(3.0, ratio, m, dim, 1.0)
-
-        def init(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-            pos, vel, _ = circle(0.0)
-            return initial_state(
-                m, dim, rng, radius=spread, min_distance=1.0, center=pos, velocity=vel
-            )
+        init = BallStart(m, dim, _spread(3.0, ratio, m, dim, 1.0), 1.0, circle)
 
     angles = np.linspace(0.0, 2.0 * math.pi, 121)
     path = np.stack((radius * np.cos(angles), radius * np.sin(angles)), axis=1)
@@ -124,7 +177,7 @@ def circle_task(config: Any = None, *, num_members: int | None = None, dim: int 
         name="circle",
         params=params,
         gains=config.gains,
-        make_reference=make_reference,
+        make_reference=CircleReference(circle),
         initial_state=init,
         disturbance=disturbance,
         bounds=config.bounds,
@@ -161,21 +214,16 @@ def regulation_task(
     ratio = m / m0
     j_des = config.potential_target * ratio
 
-    def make_reference(temperature: float, potential: float) -> Reference:
-        return Reference.regulation(float(temperature), float(potential), dim)
-
     spread = 3.0 if (m == m0 and dim == 2) else _spread(3.0, ratio, m, dim, 0.5)
-
-    def init(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        # run_regulation's draw (3 m ball, 0.5 m apart, N(0, 1) velocities) at M = 20
-        return initial_state(m, dim, rng, radius=spread)
+    # run_regulation's draw at M = 20: a 3 m ball, 0.5 m apart, N(0, 1) velocities
+    init = BallStart(m, dim, spread)
 
     length = math.sqrt(2.0 * j_des / float(params.potential_weights.sum()))
     return TaskSpec(
         name="regulation",
         params=params,
         gains=config.gains,
-        make_reference=make_reference,
+        make_reference=RegulationReference(dim),
         initial_state=init,
         disturbance=None,
         bounds=None,
