@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm_env.core.params import SwarmParams
-from swarm_env.errors import CoincidentMembersError
+from swarm_env.errors import CoincidentMembersError, InvalidValueError
 
 __all__ = ["SwarmModel", "SwarmOutputs", "SwarmEvaluation", "CoincidentMembersError"]
 
@@ -106,7 +106,9 @@ class SwarmModel:
         if arr.shape != shape:
             if arr.shape == (self.num_members * self.dim,):
                 return arr.reshape(shape)
-            raise ValueError(f"{name} must have shape {shape} (num_members, dim), got {arr.shape}")
+            raise InvalidValueError(
+                f"{name} must have shape {shape} (num_members, dim), got {arr.shape}"
+            )
         return arr
 
     # ---------------------------------------------------------------- dynamics
@@ -135,7 +137,7 @@ class SwarmModel:
         r2_min = r2.min()
         if not r2_min > 0.0:  # also False for NaN
             if not np.all(np.isfinite(x)):
-                raise ValueError(f"x must be finite, got non-finite positions {x.tolist()}")
+                raise InvalidValueError(f"x must be finite, got non-finite positions {x.tolist()}")
             i, j = np.argwhere((r2 <= 0.0) & self._offdiag)[0]
             raise CoincidentMembersError(
                 f"members {i} and {j} coincide at {x[i].tolist()}: the repulsion "

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env.errors import InvalidValueError
-from swarm_env.validation import positive_float
+from swarm_env.validation import integer, positive_float
 
 __all__ = ["SwarmParams", "ControllerGains"]
 
@@ -105,15 +105,10 @@ class SwarmParams:
     potential_weights: Any = 1.0
 
     def __post_init__(self) -> None:
-        m = self.num_members
-        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 2:
-            raise InvalidValueError(f"num_members must be an integer >= 2, got {m!r}")
-        d = self.dim
-        if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1:
-            raise InvalidValueError(f"dim must be an integer >= 1, got {d!r}")
-        object.__setattr__(self, "num_members", int(m))
-        object.__setattr__(self, "dim", int(d))
+        object.__setattr__(self, "num_members", integer("num_members", self.num_members, 2))
+        object.__setattr__(self, "dim", integer("dim", self.dim, 1))
         setf = object.__setattr__
+        m = self.num_members
         setf(self, "mass", _per_member("mass", self.mass, m, positive=True))
         setf(self, "input_gain", _per_member("input_gain", self.input_gain, m, positive=True))
         setf(self, "damping", _per_member("damping", self.damping, m, positive=False))

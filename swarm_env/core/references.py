@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm_env.validation import integer, number, positive_float
+
 __all__ = [
     "Constant",
     "Circle",
@@ -26,10 +28,7 @@ __all__ = [
 
 
 def _finite(name: str, value: float) -> float:
-    val = float(value)
-    if not math.isfinite(val):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return val
+    return number(name, value)
 
 
 @dataclass(frozen=True)
@@ -65,8 +64,7 @@ class Circle:
     dim: int = 2
 
     def __post_init__(self) -> None:
-        if self.dim < 2:
-            raise ValueError(f"Circle needs dim >= 2, got dim={self.dim}")
+        integer("Circle dim", self.dim, 2)
         _finite("radius", self.radius)
         _finite("angular_rate", self.angular_rate)
 
@@ -122,8 +120,7 @@ class FromCallable:
     ) -> None:
         if not callable(f):
             raise TypeError(f"f must be callable, got {type(f).__name__}")
-        if not h > 0:
-            raise ValueError(f"h must be > 0, got {h}")
+        positive_float("h", h)
         self.f, self.rate, self.accel, self.h = f, rate, accel, float(h)
 
     def __call__(self, t: float):
@@ -176,9 +173,8 @@ class Reference:
     @classmethod
     def regulation(cls, temperature: float, potential: float, dim: int = 2) -> Reference:
         """Center held at the origin, constant T_des and J_des."""
-        for name, val in (("temperature", temperature), ("potential", potential)):
-            if not (math.isfinite(val) and val > 0):
-                raise ValueError(f"{name} target must be finite and > 0, got {val}")
+        positive_float("temperature target", temperature)
+        positive_float("potential target", potential)
         return cls(Constant((0.0,) * dim), Constant(float(temperature)), Constant(float(potential)))
 
     def sample(self, t: float) -> ReferenceSample:
