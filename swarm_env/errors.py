@@ -11,6 +11,8 @@ keeps working.
 :class:`CoincidentMembersError` two members share a position (``ValueError``)
 :class:`ConfigError`           a configuration file, key or value is not valid
 :class:`StaleResultError`      a saved result was computed with other settings
+:class:`SolverError`           a numerical solver failed where it should not (``RuntimeError``)
+:class:`NotCopyableError`      an object that owns an engine cannot be copied (``TypeError``)
 =============================  ================================================
 """
 
@@ -20,6 +22,8 @@ __all__ = [
     "CoincidentMembersError",
     "ConfigError",
     "InvalidValueError",
+    "NotCopyableError",
+    "SolverError",
     "StaleResultError",
     "SwarmEnvError",
     "UnknownOptionError",
@@ -48,3 +52,12 @@ class ConfigError(InvalidValueError):
 
 class StaleResultError(InvalidValueError):
     """A saved (resumable) result was computed with other settings than the ones asked for."""
+
+
+class SolverError(SwarmEnvError, RuntimeError):
+    """A numerical solver (LP, QP) failed on a problem it should always solve."""
+
+
+class NotCopyableError(SwarmEnvError, TypeError):
+    """An object that owns an external resource (a physics client) refuses to be copied;
+    the message says why and what to do instead."""

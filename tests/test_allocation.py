@@ -350,7 +350,7 @@ def test_non_finite_osqp_output_is_guarded(monkeypatch: pytest.MonkeyPatch) -> N
     def broken(self: object) -> tuple[int, int, bool, np.ndarray]:
         return 1, 7, True, np.full(k, np.nan)
 
-    monkeypatch.setattr(alloc_mod._Osqp, "solve", broken)
+    monkeypatch.setattr(alloc_mod.OsqpProblem, "solve", broken)
     res = QPAllocator(*B.shape).solve(B, nu, -b, b)
     assert np.isfinite(res.u).all() and res.status == "optimal"
     assert np.allclose(res.u, good.u, atol=1e-6)

@@ -1,0 +1,135 @@
+"""Argument checks of the allocation: shapes, finiteness, bounds and inequality rows.
+
+Every check raises :class:`~swarm_env.errors.InvalidValueError` (a ``ValueError``) whose
+message names the argument, what it got and what is allowed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm_env.allocation.result import METHODS
+from swarm_env.errors import InvalidValueError
+
+
+def as_matrix(B: object, name: str = "B", shape: tuple[int, int] | None = None) -> np.ndarray:
+    """``B`` as a finite 2-D float array (of ``shape`` if given)."""
+    expected = "(m, k)" if shape is None else f"(num_outputs, num_inputs) = {shape}"
+    try:
+        arr = np.asarray(B, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidValueError(f"{name} must be a real 2-D array of shape {expected}") from exc
+    if arr.ndim != 2 or arr.shape[0] < 1 or arr.shape[1] < 1:
+        raise InvalidValueError(
+            f"{name} must be a 2-D array of shape {expected}; got shape {arr.shape}"
+        )
+    if shape is not None and arr.shape != shape:
+        raise InvalidValueError(f"{name} must have shape {expected}; got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise InvalidValueError(f"{name} must be finite (it contains NaN or inf)")
+    return arr
+
+
+def as_vector(x: object, name: str, size: int, what: str = "m") -> np.ndarray:
+    """``x`` as a finite float array of shape ``(size,)``."""
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidValueError(
+            f"{name} must be a real array of shape ({what},) = ({size},)"
+        ) from exc
+    if arr.shape != (size,):
+        raise InvalidValueError(
+            f"{name} must have shape ({what},) = ({size},); got shape {arr.shape}"
+        )
+    if not np.isfinite(arr).all():
+        raise InvalidValueError(f"{name} must be finite (it contains NaN or inf)")
+    return arr
+
+
+def as_positive(x: object, name: str, size: int, what: str) -> np.ndarray:
+    """``x`` as a strictly positive finite array of shape ``(size,)``."""
+    arr = as_vector(x, name, size, what)
+    if not (arr > 0).all():
+        raise InvalidValueError(f"{name} must be strictly positive; got min {arr.min()!r}")
+    return arr
+
+
+def _as_bound(x: object, name: str, k: int, default: float) -> np.ndarray:
+    if x is None:
+        return np.full(k, default)
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidValueError(
+            f"{name} must be a scalar or an array of shape (k,) = ({k},)"
+        ) from exc
+    if arr.ndim == 0:
+        value = float(arr)
+        if value != value or value == -default:
+            raise InvalidValueError(_bound_message(name, default))
+        return np.full(k, value)
+    if arr.shape != (k,):
+        raise InvalidValueError(
+            f"{name} must be a scalar or an array of shape (k,) = ({k},); got shape {arr.shape}"
+        )
+    if np.isnan(arr).any() or (arr == -default).any():
+        raise InvalidValueError(_bound_message(name, default))
+    return arr
+
+
+def _bound_message(name: str, default: float) -> str:
+    # lower = +inf (or upper = -inf) admits no u at all: a caller bug, not infeasibility.
+    return f"{name} must not contain NaN or {-default} (use {default} for 'no bound')"
+
+
+def as_bounds(lower: object, upper: object, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)`` arrays of shape ``(k,)`` with ``lo <= hi`` (``+-inf`` = no bound)."""
+    lo = _as_bound(lower, "lower", k, -np.inf)
+    hi = _as_bound(upper, "upper", k, np.inf)
+    if (lo > hi).any():
+        i = int(np.flatnonzero(lo > hi)[0])
+        raise InvalidValueError(
+            f"lower must be <= upper elementwise; lower[{i}] = {lo[i]!r} > upper[{i}] = {hi[i]!r}"
+        )
+    return lo, hi
+
+
+def as_rows(G: object, h: object, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """Inequality rows ``G u <= h``: ``G`` (r, k) finite, ``h`` (r,) without NaN or -inf.
+
+    Rows with ``h = +inf`` constrain nothing and are dropped; ``None`` is returned when no
+    row is left (or none was given).
+    """
+    if G is None and h is None:
+        return None
+    if G is None or h is None:
+        raise InvalidValueError("inequality rows need both G and h (G u <= h), or neither")
+    try:
+        g = np.asarray(G, dtype=float)
+        hv = np.asarray(h, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidValueError(f"G must be a real (r, k={k}) array and h a real (r,) one") from exc
+    if g.ndim == 1 and g.size == k:
+        g = g[None, :]
+    hv = hv.reshape(-1) if hv.ndim == 0 else hv
+    if g.ndim != 2 or g.shape[1] != k or hv.shape != (g.shape[0],):
+        raise InvalidValueError(
+            f"G must have shape (r, k) = (r, {k}) and h shape (r,); got {g.shape} and {hv.shape}"
+        )
+    if not np.isfinite(g).all():
+        raise InvalidValueError("G must be finite (it contains NaN or inf)")
+    if np.isnan(hv).any() or (hv == -np.inf).any():
+        raise InvalidValueError("h must not contain NaN or -inf (use +inf for 'no limit')")
+    keep = np.isfinite(hv)
+    if not keep.any():
+        return None
+    if not keep.all():
+        g, hv = g[keep], hv[keep]
+    return g, hv
+
+
+def check_method(method: str) -> None:
+    """Raise unless ``method`` is one of :data:`~swarm_env.allocation.result.METHODS`."""
+    if method not in METHODS:
+        raise InvalidValueError(f"method must be one of {METHODS}; got {method!r}")

@@ -1,0 +1,156 @@
+"""The allocation's answer when ``B u = nu`` cannot hold: bounded, prioritised least squares.
+
+Without inequality rows this is QCAT's ``wls_alloc`` (Haerkegaard):
+
+    min 1/2 [ (B u - nu)' V (B u - nu) + u' W u ]  s.t.  lo <= u <= hi,
+
+``V = gamma * diag(priorities)**2``, solved by :func:`wls_active_set`.  With inequality
+rows ``G u <= h`` (e.g. collision barriers) :func:`prioritised_solve` keeps the rows hard
+and the highest-priority equality rows exact when the box allows it, and meets the other
+rows in weighted least squares: "safety and the top-priority rows win".
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm_env.allocation.active_set import active_set, block, ratio_test, worst_multiplier
+from swarm_env.allocation.lp import least_violation, min_residual_lp
+
+__all__ = ["prioritised_solve", "wls_active_set"]
+
+
+def wls_active_set(
+    B: np.ndarray,
+    nu: np.ndarray,
+    w: np.ndarray,
+    v: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    u0: np.ndarray,
+    max_iter: int,
+) -> tuple[np.ndarray, bool, int]:
+    """Bounded weighted least squares (QCAT ``wls_alloc``), exact primal active set.
+
+    ``min 1/2 [ (B u - nu)' V (B u - nu) + u' W u ]  s.t.  lo <= u <= hi`` with
+    ``V = diag(v)`` (``v = gamma * priorities**2``) and ``W = diag(w)``.  The Hessian
+    ``W + B' V B`` is diagonal plus rank ``m``, so each working-set subproblem is solved
+    through the Woodbury identity with one ``m x m`` system; strictly convex, hence no
+    cycling.  Starts from ``u0`` clipped, with the bounds active there as working set
+    (warm start from the previous call's answer).
+
+    Returns
+    -------
+    u : numpy.ndarray, shape (k,)
+        Within the bounds.
+    converged : bool
+    iterations : int
+    """
+    u = np.clip(u0, lo, hi)
+    at_lo = u <= lo
+    at_hi = (u >= hi) & ~at_lo
+    vinv = np.diag(1.0 / v)
+    for it in range(1, max_iter + 1):
+        free = ~(at_lo | at_hi)
+        if free.any():
+            Bf = B[:, free]
+            d = 1.0 / w[free]
+            # Working-set minimiser, by push-through/Woodbury:
+            # (W_F + B_F'VB_F)^-1 B_F'V rho = D B_F' (V^-1 + B_F D B_F')^-1 rho.
+            # Solving for u_F itself (not for a Newton step from the gradient) avoids
+            # cancelling gamma-sized terms.
+            rho = nu - B[:, ~free] @ u[~free]
+            lam = np.linalg.solve(vinv + (Bf * d) @ Bf.T, rho)
+            p = d * (Bf.T @ lam) - u[free]
+            jloc, alpha = ratio_test(u[free], p, lo[free], hi[free], False)
+            u[free] += alpha * p
+            if alpha < 1.0:
+                block(np.flatnonzero(free)[jloc], p[jloc] > 0, u, lo, hi, at_lo, at_hi)
+                continue
+        pull = B.T @ (v * (B @ u - nu))
+        g = w * u + pull  # objective gradient
+        gscale = max(float(np.max(np.abs(w * u))), float(np.max(np.abs(pull))))
+        j = worst_multiplier(-g, at_lo, at_hi, 1e-9 * gscale, False)
+        if j < 0:
+            return u, True, it
+        at_lo[j] = at_hi[j] = False
+    return u, False, max_iter
+
+
+def _augmented(
+    B: np.ndarray,
+    nu: np.ndarray,
+    w: np.ndarray,
+    v: np.ndarray,
+    hard: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    G: np.ndarray,
+    h: np.ndarray,
+    u0: np.ndarray,
+) -> tuple[np.ndarray, bool, int]:
+    """``min 1/2 [u'Wu + r'V r]`` s.t. ``B_hard u = nu_hard``, ``B_soft u - r = nu_soft``,
+    box, ``G u <= h``, by the active-set method on ``x = (u, r)`` from ``u0``.
+
+    The residuals ``r`` of the soft rows are free variables with weights ``v``, so the
+    Hessian stays diagonal and the same exact active-set method applies.
+    """
+    m, k = B.shape
+    soft = ~hard
+    s = int(soft.sum())
+    E = np.zeros((m, k + s))
+    E[:, :k] = np.vstack([B[hard], B[soft]])
+    E[np.count_nonzero(hard) :, k:] = -np.eye(s)
+    x0 = np.concatenate([u0, B[soft] @ u0 - nu[soft]])
+    wx = np.concatenate([w, v[soft]])
+    lox = np.concatenate([lo, np.full(s, -np.inf)])
+    hix = np.concatenate([hi, np.full(s, np.inf)])
+    Gx = np.hstack([G, np.zeros((G.shape[0], s))])
+    x, converged, it, *_ = active_set(E, wx, lox, hix, x0, 3 * (k + m) + 50, Gx, h)
+    return np.clip(x[:k], lo, hi), converged, it
+
+
+def prioritised_solve(
+    B: np.ndarray,
+    nu: np.ndarray,
+    w: np.ndarray,
+    v: np.ndarray,
+    priorities: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    G: np.ndarray,
+    h: np.ndarray,
+    tol: float,
+    row_tol: float,
+) -> tuple[np.ndarray, int, float] | None:
+    """Best bounded answer when ``B u = nu`` conflicts with the box or the rows.
+
+    1. The rows are made satisfiable: if no ``u`` in the box meets every row, they are
+       relaxed by the least uniform amount ``t`` that allows it (an LP).
+    2. The rows with the highest priority are kept exact if the box and the rows allow
+       it (an LP decides); the others are met in weighted least squares.
+    3. Otherwise every row of ``B u = nu`` is met in weighted least squares.
+    The rows (relaxed by ``t``) and the box always hold.
+
+    Returns
+    -------
+    (u, iterations, t), or None when HiGHS failed.
+    """
+    iters = 0
+    lv = least_violation(G, h, lo, hi)
+    if lv is None:
+        return None
+    t, u_rows, nit = lv
+    iters += nit
+    h_eff = h + t if t > row_tol else h
+    top = priorities >= priorities.max()
+    if not top.all():
+        lp = min_residual_lp(B[top], nu[top], lo, hi, G, h_eff)
+        if lp is not None:
+            iters += lp[2]
+            if lp[0] <= tol:
+                u, _, it = _augmented(B, nu, w, v, top, lo, hi, G, h_eff, lp[1])
+                return u, iters + it, t
+    none = np.zeros(B.shape[0], dtype=bool)
+    u, _, it = _augmented(B, nu, w, v, none, lo, hi, G, h_eff, u_rows)
+    return u, iters + it, t

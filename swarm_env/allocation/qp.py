@@ -1,0 +1,468 @@
+"""The bounded allocation QP (33), with optional inequality rows, warm-started per call."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm_env.allocation.active_set import active_set, retarget, working_set_solution
+from swarm_env.allocation.checks import as_bounds, as_matrix, as_positive, as_rows, as_vector
+from swarm_env.allocation.fallback import prioritised_solve, wls_active_set
+from swarm_env.allocation.lp import farkas_residual_bound, min_residual_lp
+from swarm_env.allocation.osqp_problem import PRIMAL_INFEASIBLE, SOLVED, OsqpProblem
+from swarm_env.allocation.pinv import pinv_solve, residual, tolerance, within
+from swarm_env.allocation.result import (
+    DEFAULT_GAMMA,
+    DEFAULT_TOL,
+    PINV_RCOND,
+    AllocationResult,
+    default_priorities,
+    replace_status,
+)
+from swarm_env.validation import integer, positive_float
+
+__all__ = ["QPAllocator"]
+
+
+class QPAllocator:
+    """Reusable, warm-started bounded allocator.
+
+    Solves ``min 1/2 u' W u  s.t.  B u = nu,  lower <= u <= upper,  G u <= h`` for a
+    ``B`` that changes every call but keeps its shape; the inequality rows ``G u <= h``
+    are optional and may change in number between calls.  Per call:
+
+    1. The pinv solution is computed (SVD, :data:`PINV_RCOND` cutoff).  Without bounds
+       and rows it is returned.  If it violates no bound and no row it is the QP optimum
+       and is returned without calling a solver (fast path).  If it does not reach
+       ``nu`` (``nu`` outside the range of a rank-deficient ``B``) no bounded ``u`` can
+       either, so the fallback (step 5) is used directly.
+    2. Warm path: the previous call's active set (bounds at their values, rows as
+       equalities) is solved exactly, and accepted when the KKT conditions hold
+       (method ``"working_set"``).  Along a rollout the active set rarely changes, so
+       this is one small linear solve.
+    3. Otherwise OSQP (``P = diag(W)``, ``A = [B; I; G]``, rows of ``B`` and ``G``
+       normalised to unit norm, an exact reformulation that keeps OSQP's equilibration,
+       computed once at setup, valid while the row scales drift) identifies the active
+       set, and that set is solved exactly and verified as in step 2 (method
+       ``"osqp"``); so the answer does not depend on ADMM's iterate.  When the exact
+       check fails but OSQP polished a solution within ``tol``, that is accepted.
+    4. Near the feasibility boundary, where ADMM stalls, an LP (HiGHS) computes the
+       smallest reachable residual and decides; if it is within ``tol`` the exact
+       active-set method started from the LP vertex returns the optimum.  OSQP's
+       "primal infeasible" is accepted only when its certificate, re-checked exactly
+       (Farkas), proves that every bounded ``u`` misses ``nu`` by more than ``tol``; a
+       verified ray is kept and tried first on the next call.
+    5. No ``u`` meets ``B u = nu`` within the box (and rows).  Without rows: the bounded
+       weighted least-squares problem (QCAT ``wls_alloc``), ``min gamma |W_v (B u -
+       nu)|^2 + u' W u`` within the box, status ``"infeasible"``.  With rows: the rows
+       stay hard and the highest-priority rows of ``B u = nu`` exact where possible
+       (:func:`~swarm_env.allocation.fallback.prioritised_solve`); the status is
+       ``"overridden"`` when the box alone would have allowed ``B u = nu`` (the rows
+       overrode it), else ``"infeasible"``.
+
+    Parameters
+    ----------
+    num_outputs : int
+        ``m``, the length of ``nu`` (rows of ``B``; ``n + 2`` for the swarm).
+    num_inputs : int
+        ``k``, the length of ``u`` (columns of ``B``; ``n * M``).
+    weights : array_like, shape (k,), optional
+        Positive diagonal of ``W``; default ones.
+    priorities : array_like, shape (m,), optional
+        Positive row weights ``W_v`` of the infeasible fallback; default
+        :func:`default_priorities` (centre 1, temperature 10, potential 10).
+    eps : float, optional
+        OSQP ``eps_abs`` and ``eps_rel`` of the main problem (row-normalised).
+    tol : float, optional
+        Relative equality tolerance, see :data:`DEFAULT_TOL`.
+    gamma : float, optional
+        Residual weight of the fallback, see :data:`DEFAULT_GAMMA`.
+    max_iter : int, optional
+        OSQP iteration limit.  Beyond it the exact LP/active-set path takes over.
+    rcond : float, optional
+        pinv singular-value cutoff, see :data:`PINV_RCOND`.
+
+    Notes
+    -----
+    OSQP problems are set up lazily, at the first call that needs one, with that call's
+    ``B``; one problem per number of row slots (rows are padded to a power of two).
+    Copies and pickles of an allocator drop the OSQP problems (they are rebuilt when
+    needed); since answers are exact solutions of the identified active set, a copy
+    returns the same forces.  Not thread-safe.
+    """
+
+    def __init__(
+        self,
+        num_outputs: int,
+        num_inputs: int,
+        *,
+        weights: object = None,
+        priorities: object = None,
+        eps: float = 1e-5,
+        tol: float = DEFAULT_TOL,
+        gamma: float = DEFAULT_GAMMA,
+        max_iter: int = 1000,
+        rcond: float = PINV_RCOND,
+    ) -> None:
+        self.num_outputs = m = integer("num_outputs", num_outputs, 1)
+        self.num_inputs = k = integer("num_inputs", num_inputs, 1)
+        self.eps = positive_float("eps", eps)
+        self.tol = positive_float("tol", tol)
+        self.gamma = positive_float("gamma", gamma)
+        self.rcond = positive_float("rcond", rcond)
+        self.max_iter = integer("max_iter", max_iter, 1)
+        if weights is None:
+            self.weights = np.ones(k)
+            self._dsqrt: np.ndarray | None = None
+        else:
+            self.weights = as_positive(weights, "weights", k, "k")
+            self._dsqrt = 1.0 / np.sqrt(self.weights)
+        if priorities is None:
+            self.priorities = default_priorities(m)
+        else:
+            self.priorities = as_positive(priorities, "priorities", m, "m")
+        self._problems: dict[int, OsqpProblem] = {}
+        self._ray: np.ndarray | None = None  # last verified infeasibility ray (box only)
+        self._ws: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None
+        # Infeasible fallback: residual weights gamma * priorities^2, last answer.
+        self._fb_v = self.gamma * self.priorities**2
+        self._fb_u: np.ndarray | None = None
+
+    # ----------------------------------------------------------------- copies
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_problems"] = {}  # compiled OSQP solvers: rebuilt on demand
+        return state
+
+    @property
+    def _main(self) -> OsqpProblem | None:
+        """The OSQP problem without row slots, if it was set up."""
+        return self._problems.get(0)
+
+    # ----------------------------------------------------------------- public
+    def solve(
+        self,
+        B: object,
+        nu: object,
+        lower: object = None,
+        upper: object = None,
+        *,
+        G: object = None,
+        h: object = None,
+    ) -> AllocationResult:
+        """Allocate ``u`` for one ``(B, nu)``.
+
+        Parameters
+        ----------
+        B : array_like, shape (num_outputs, num_inputs)
+            Effectiveness matrix.
+        nu : array_like, shape (num_outputs,)
+            Virtual input.
+        lower, upper : float or array_like of shape (num_inputs,), optional
+            Bounds on ``u`` (``None`` or ``+-inf`` for none).
+        G, h : array_like of shape (r, num_inputs) and (r,), optional
+            Hard inequality rows ``G u <= h`` (``h = +inf`` disables a row).
+
+        Returns
+        -------
+        AllocationResult
+            Never raises for infeasible problems; see :mod:`swarm_env.allocation`.
+
+        Raises
+        ------
+        InvalidValueError
+            Wrong shapes, non-finite ``B``/``nu``/``G``, NaN bounds or ``lower > upper``.
+        """
+        m, k = self.num_outputs, self.num_inputs
+        B = as_matrix(B, shape=(m, k))
+        nu = as_vector(nu, "nu", m, "num_outputs")
+        lo, hi = as_bounds(lower, upper, k)
+        rows = _normalised_rows(as_rows(G, h, k))
+        tol = tolerance(self.tol, nu)
+
+        boxed = bool(np.isfinite(lo).any() or np.isfinite(hi).any())
+        if self._ws is not None and (boxed or rows is not None):
+            # Along a rollout the active set rarely changes: try last call's first.
+            at_lo, at_hi, act = self._ws
+            if rows is None:
+                act = None
+            elif act is not None and act.shape[0] != rows[0].shape[0]:
+                act = None
+            found = self._exact(B, nu, lo, hi, at_lo, at_hi, rows, act, tol)
+            if found is not None:
+                return self._optimal(*found[:2], 0, "working_set", found[2], rows)
+        u_p, rank = pinv_solve(B, nu, self._dsqrt, self.rcond)
+        res_p = residual(B, u_p, nu)
+        rank_deficient = rank < m
+        if rows is None and not boxed:
+            status = "rank_deficient" if rank_deficient else "unconstrained"
+            return AllocationResult(u_p, status, res_p, 0, "pinv", res_p <= tol)
+        if res_p > tol:
+            # nu is outside range(B): no u at all, let alone a bounded one, reaches it.
+            return self._fallback(B, nu, lo, hi, u_p, tol, 0, rows, box_ok=False)
+        violated = None if rows is None else rows[0] @ u_p > rows[1]
+        if within(u_p, lo, hi) and (rows is None or not violated.any()):
+            # Nothing active at the unconstrained optimum => it is the QP optimum.
+            self._ws = None
+            return AllocationResult(u_p, "optimal", res_p, 0, "pinv", True)
+        # Rank deficient: aim at the reachable projection of nu so that the equality
+        # rows are consistent (a zero row must not meet a tiny nonzero target); every
+        # residual bound below then loses at most `slack` = |nu - target|.
+        target = B @ u_p if rank_deficient else nu
+        slack = float(np.max(np.abs(nu - target)))
+        if not rank_deficient:
+            # Clip and re-solve: the bounds and rows the pinv violates, held.
+            found = self._exact(B, nu, lo, hi, u_p < lo, u_p > hi, rows, violated, tol)
+            if found is not None:
+                return self._optimal(*found[:2], 0, "working_set", found[2], rows)
+        if rows is not None:
+            return self._solve_rows(B, nu, target, lo, hi, u_p, tol, rows)
+        if self._ray is not None:
+            if farkas_residual_bound(B, target, lo, hi, self._ray) - slack > tol:
+                # Last call's infeasibility proof still holds: no need for the main QP.
+                return self._fallback(B, nu, lo, hi, u_p, tol, 0, None)
+            self._ray = None
+        return self._solve_bounded(B, nu, target, slack, lo, hi, u_p, tol)
+
+    # ----------------------------------------------------------------- internals
+    def _optimal(
+        self,
+        u: np.ndarray,
+        res: float,
+        iters: int,
+        method: str,
+        ws: tuple[np.ndarray, np.ndarray, np.ndarray | None],
+        rows: tuple | None,
+    ) -> AllocationResult:
+        """An optimal answer; its active set ``ws`` becomes the next call's warm start."""
+        self._ws = ws
+        violation = 0.0 if rows is None else max(0.0, float(np.max(rows[0] @ u - rows[1])))
+        return AllocationResult(u, "optimal", res, iters, method, True, violation)
+
+    def _from_point(self, u, B, nu, iters, method, lo, hi, rows) -> AllocationResult:
+        """:meth:`_optimal` for an answer whose active set is read off ``u``."""
+        snap = 1e-12 * max(1.0, float(np.max(np.abs(u))))
+        at_lo = u <= lo + snap
+        at_hi = (u >= hi - snap) & ~at_lo
+        act = None
+        if rows is not None:
+            act = rows[0] @ u >= rows[1] - 1e-9 * max(1.0, float(np.max(np.abs(rows[1]))))
+        return self._optimal(u, residual(B, u, nu), iters, method, (at_lo, at_hi, act), rows)
+
+    def _exact(self, B, nu, lo, hi, at_lo, at_hi, rows, act, tol):
+        """``(u, residual, working set)`` if the working set is optimal, else None."""
+        G, h = (None, None) if rows is None else rows
+        out = working_set_solution(B, nu, self.weights, lo, hi, at_lo, at_hi, tol, G, h, act)
+        return None if out is None else (out[0], out[1], (at_lo, at_hi, act))
+
+    def _problem(self, Bn: np.ndarray, slots: int) -> OsqpProblem:
+        prob = self._problems.get(slots)
+        if prob is None:
+            prob = OsqpProblem(
+                self.weights,
+                Bn,
+                slots,
+                eps_abs=self.eps,
+                eps_rel=self.eps,
+                # Infeasibility is re-verified exactly, so OSQP may stop early on it.
+                eps_prim_inf=1e-5,
+                eps_dual_inf=1e-5,
+                polishing=True,
+                polish_refine_iter=5,
+                max_iter=self.max_iter,
+                check_termination=5,
+                warm_starting=True,
+            )
+            self._problems[slots] = prob
+        return prob
+
+    def _row_scale(self, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Row norms used to normalise ``B`` and a mask of numerically zero rows."""
+        s = np.sqrt(np.einsum("ij,ij->i", B, B))
+        zero = s <= self.rcond * max(float(s.max()), np.finfo(float).tiny)
+        s[zero] = 1.0
+        return s, zero
+
+    def _run_osqp(self, B, target, lo, hi, u_p, rows):
+        """Load and solve the OSQP problem; returns ``(status, iters, polished, x, s, zero)``."""
+        s, zero = self._row_scale(B)
+        Bn = B / s[:, None]
+        Bn[zero] = 0.0
+        tn = target / s
+        tn[zero] = 0.0
+        slots = 0 if rows is None else max(4, 1 << (rows[0].shape[0] - 1).bit_length())
+        prob = self._problem(Bn, slots)
+        G, h = (None, None) if rows is None else rows
+        updated = prob.load(Bn, tn, lo, hi, G, h)
+        if not prob.warm:
+            # After an infeasible solve the ADMM duals diverged: restart from the pinv.
+            prob.warm_start(np.clip(u_p, lo, hi))
+        status, iters, polished, x = prob.solve()
+        finite = bool(np.isfinite(x).all())
+        prob.warm = updated and finite and status == SOLVED
+        return status if updated else -1, iters, polished, x if finite else None, s, zero, prob
+
+    def _solve_bounded(
+        self,
+        B: np.ndarray,
+        nu: np.ndarray,
+        target: np.ndarray,
+        slack: float,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        u_p: np.ndarray,
+        tol: float,
+    ) -> AllocationResult:
+        """Steps 3-4 without rows."""
+        m = self.num_outputs
+        status, iters, polished, x, s, zero, prob = self._run_osqp(B, target, lo, hi, u_p, None)
+        if x is not None and status != -1:
+            u = np.clip(x, lo, hi)
+            exact = self._identified(B, nu, lo, hi, u, None, tol)
+            if exact is not None:
+                return self._optimal(*exact[:2], iters, "osqp", exact[2], None)
+            r = residual(B, u, nu)
+            if r <= tol and status == SOLVED and polished:
+                return self._from_point(u, B, nu, iters, "osqp", lo, hi, None)
+            if r <= tol:
+                # Feasible, but only to ADMM accuracy (eps) when polishing failed or the
+                # iteration limit hit: refine exactly from this point.
+                return self._refine(B, nu, lo, hi, u, tol, iters)
+            if status in PRIMAL_INFEASIBLE:
+                y = prob.certificate()[:m] / s
+                y[zero] = 0.0
+                if farkas_residual_bound(B, target, lo, hi, y) - slack > tol:
+                    self._ray = y
+                    return self._fallback(B, nu, lo, hi, u_p, tol, iters, None)
+        lp = min_residual_lp(B, target, lo, hi)
+        if lp is None:  # pragma: no cover - HiGHS failing on this tiny LP
+            result = self._fallback(B, nu, lo, hi, u_p, tol, iters, None)
+            return replace_status(result, "solver_inaccurate")
+        _, u_lp, nit, ray = lp
+        iters += nit
+        if residual(B, u_lp, nu) > tol:
+            if farkas_residual_bound(B, target, lo, hi, ray) - slack > tol:
+                self._ray = ray
+            return self._fallback(B, nu, lo, hi, u_p, tol, iters, None)
+        return self._refine(B, nu, lo, hi, u_lp, tol, iters)
+
+    def _identified(self, B, nu, lo, hi, u, rows, tol):
+        """Exact solution on the active set that an (approximate) ``u`` identifies."""
+        snap = 1e-7 * max(1.0, float(np.max(np.abs(u))))
+        at_lo = u - lo <= snap
+        at_hi = (hi - u <= snap) & ~at_lo
+        act = None
+        if rows is not None:
+            act = rows[0] @ u >= rows[1] - 1e-7 * max(1.0, float(np.max(np.abs(rows[1]))))
+        return self._exact(B, nu, lo, hi, at_lo, at_hi, rows, act, tol)
+
+    def _solve_rows(self, B, nu, target, lo, hi, u_p, tol, rows) -> AllocationResult:
+        """Steps 3-5 with inequality rows."""
+        G, h = rows
+        status, iters, _, x, *_ = self._run_osqp(B, target, lo, hi, u_p, rows)
+        if x is not None and status != -1:
+            exact = self._identified(B, nu, lo, hi, np.clip(x, lo, hi), rows, tol)
+            if exact is not None:
+                return self._optimal(*exact[:2], iters, "osqp", exact[2], rows)
+        lp = min_residual_lp(B, target, lo, hi, G, h)
+        if lp is not None:
+            rho, u_lp, nit, _ = lp
+            iters += nit
+            if residual(B, u_lp, nu) <= tol:
+                u, converged, it, *_ = active_set(
+                    B, self.weights, lo, hi, u_lp, 3 * self.num_inputs + 50, G, h
+                )
+                iters += it
+                u = np.clip(u, lo, hi)
+                if converged and residual(B, u, nu) <= tol:
+                    return self._from_point(u, B, nu, iters, "active_set", lo, hi, rows)
+                viol = max(0.0, float(np.max(G @ u_lp - h)))
+                r = residual(B, u_lp, nu)
+                return AllocationResult(
+                    u_lp, "solver_inaccurate", r, iters, "active_set", r <= tol, viol
+                )
+        box_ok = within(u_p, lo, hi)
+        if not box_ok:
+            plain = min_residual_lp(B, target, lo, hi)
+            box_ok = plain is not None and residual(B, plain[1], nu) <= tol
+        return self._fallback(B, nu, lo, hi, u_p, tol, iters, rows, box_ok=box_ok)
+
+    def _refine(self, B, nu, lo, hi, u0, tol, iters) -> AllocationResult:
+        """Exact QP optimum from a bounded ``u0`` with ``B u0 ~= nu`` (active set)."""
+        k = self.num_inputs
+        # Snap near-active components onto their bounds (OSQP leaves them ~eps inside)
+        # so the initial working set is right; u0 moves by at most that much.
+        snap = 1e-9 * max(1.0, float(np.max(np.abs(u0))))
+        u0 = np.where(u0 - lo <= snap, lo, np.where(hi - u0 <= snap, hi, u0))
+        u, converged, it, at_lo, at_hi, _ = active_set(
+            B, self.weights, lo, hi, u0, max_iter=3 * k + 50
+        )
+        iters += it
+        if converged:
+            # Optimal for the target B u0 (within tol of nu); move onto nu itself if the
+            # same working set allows it.
+            cand = retarget(B, nu, self.weights, lo, hi, u, at_lo, at_hi)
+            if cand is not None and residual(B, cand, nu) < residual(B, u, nu):
+                u = cand
+        u = np.clip(u, lo, hi)
+        r = residual(B, u, nu)
+        if r > tol:  # pragma: no cover - the active set keeps B u = B u0 to rounding
+            u, r = u0, residual(B, u0, nu)
+        if converged:
+            return self._from_point(u, B, nu, iters, "active_set", lo, hi, None)
+        return AllocationResult(u, "solver_inaccurate", r, iters, "active_set", r <= tol)
+
+    def _fallback(
+        self, B, nu, lo, hi, u_p, tol, iters, rows, *, box_ok: bool = False
+    ) -> AllocationResult:
+        """Step 5: no ``u`` meets ``B u = nu`` within the box (and rows)."""
+        self._ws = None
+        if rows is not None:
+            G, h = rows
+            row_tol = 1e-9 * max(1.0, float(np.max(np.abs(h))))
+            out = prioritised_solve(
+                B, nu, self.weights, self._fb_v, self.priorities, lo, hi, G, h, tol, row_tol
+            )
+            if out is not None:
+                u, it, _ = out
+                r = residual(B, u, nu)
+                viol = max(0.0, float(np.max(G @ u - h)))
+                status = "overridden" if box_ok else "infeasible"
+                ok = r <= tol and viol <= row_tol
+                if ok:  # the solvers disagree: do not claim a conflict
+                    status = "solver_inaccurate"
+                return AllocationResult(u, status, r, iters + it, "wls", ok, viol)
+        # Warm start from the previous fallback answer: in a saturated stretch of a
+        # rollout the active bounds barely change, so a few iterations suffice.
+        u0 = u_p if self._fb_u is None else self._fb_u
+        # An unconverged WLS answer (iteration cap) is still a bounded best effort.
+        u, _, it = wls_active_set(
+            B, nu, self.weights, self._fb_v, lo, hi, u0, max_iter=3 * self.num_inputs + 50
+        )
+        iters += it
+        method = "wls"
+        if not np.isfinite(u).all():  # pragma: no cover - only with absurd data scales
+            u, method = u_p, "clip"
+        u = np.clip(u, lo, hi)
+        self._fb_u = u.copy()  # the caller may modify the returned array
+        r = residual(B, u, nu)
+        viol = 0.0 if rows is None else max(0.0, float(np.max(rows[0] @ u - rows[1])))
+        # Infeasibility was established before getting here, so r <= tol should not
+        # happen; if it does, do not claim infeasibility.
+        status = "infeasible" if r > tol else "solver_inaccurate"
+        return AllocationResult(u, status, r, iters, method, r <= tol and viol == 0.0, viol)
+
+
+def _normalised_rows(rows: tuple[np.ndarray, np.ndarray] | None):
+    """Rows scaled to unit norm (an exact reformulation); zero rows are kept only if
+    they cannot hold (``0 <= h`` fails), as the least-violation LP must then see them."""
+    if rows is None:
+        return None
+    G, h = rows
+    norms = np.sqrt(np.einsum("ij,ij->i", G, G))
+    zero = norms <= 1e-12 * max(1.0, float(norms.max()))
+    keep = ~zero | (h < 0)
+    if not keep.any():
+        return None
+    norms = np.where(zero, 1.0, norms)
+    G, h, norms = G[keep], h[keep], norms[keep]
+    return G / norms[:, None], h / norms
