@@ -1,7 +1,8 @@
 """Speed benchmarks: every figure is a ratio or a time measured in the same run.
 
-``energetic-swarm bench [allocation|model|robots|env|all]`` prints tables; none of
-this is asserted in the tests (machines are noisy).
+``energetic-swarm bench [allocation|model|robots|env|all]`` and ``python -m benchmarks
+[... | envelope]`` print tables; none of this is asserted in the tests (machines are
+noisy). ``envelope`` sweeps a small envelope grid with 1 and with 2 workers (minutes).
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import numpy as np
 
 from benchmarks.common import format_rows, time_call
 
-WHAT = ("all", "allocation", "model", "robots", "env")
+WHAT = ("all", "allocation", "model", "robots", "env", "envelope")
 
 __all__ = ["WHAT", "bench_model", "run_benchmarks"]
 
@@ -59,4 +60,8 @@ def run_benchmarks(what: str = "all", *, quick: bool = False) -> str:
         from benchmarks.envs import bench_envs
 
         out.append(bench_envs(quick=quick))
+    if what in ("all", "envelope"):
+        from benchmarks.envelope import bench_envelope, format_bench
+
+        out.append(format_bench(bench_envelope(quick=quick)))
     return "\n\n".join(out)

@@ -1,119 +1,336 @@
-"""Operational envelope (paper II.C, eqs. 34-40): thresholds, fits, check, CLI."""
+"""Operational envelope (paper II.C, eqs. 33-40): one experiment, two measurements.
 
+The computed grid of the module fixture is 3 x 3 over the paper's domain with two
+initial conditions per point and 1 s windows (the study uses 6 x 6, five, 3.2 s).
+"""
+
+import ast
 import csv
 import json
+import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from swarm_env.cli import main
 from swarm_env.core.model import SwarmModel
-from swarm_env.core.params import SwarmParams
 from swarm_env.core.simulation import BoundSchedule, SwarmSimulation
+from swarm_env.core.sliding import SlidingController
+from swarm_env.errors import InvalidValueError
 from swarm_env.studies.envelope import (
     EnvelopeConfig,
+    ThresholdSearch,
     TrackingConfig,
-    _exact_max,
-    _LpCache,
-    _pinv_run,
-    _qp_window,
-    _regulation_reference,
+    Trial,
     check_design_point,
     conservative_bound,
     fit_linear,
+    initial_condition,
+    measure_initial_condition,
+    mill_state,
     predict,
-    regulation_point,
     run_envelope,
+    threshold_of,
 )
+from swarm_env.studies.envelope.mill import regulation_reference
+from swarm_env.studies.envelope.runs import WindowLP, pinv_transient, qp_window
 
-# Short runs: T and J settle within ~3 s with the study's gains; 0.4 s window.
-SHORT = {"duration": 4.0, "steady_fraction": 0.1}
-SHORT_ARGS = ["--duration", "4", "--steady-fraction", "0.1"]
-TOL = 0.2
-# Documented margin (docs/envelope.md): with an active bound the QP closed loop leaves
-# the pinv trajectory, so the two thresholds differ by more than the bisection
-# tolerance. Over the 36-point grid with 0.4 s windows the largest difference was
-# 24 % of the exact value at one point and below 10 % at the others.
-AGREEMENT_MARGIN = 0.15
+PACKAGE = Path(__file__).resolve().parents[1] / "swarm_env" / "studies" / "envelope"
+SHORT = {"duration": 5.0, "steady_fraction": 0.2, "initial_conditions": 2}
+SHORT_ARGS = ["--duration", "5", "--steady-fraction", "0.2", "--ics", "2"]
 
 
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory):
-    """A 2 x 2 grid over the paper's domain, run through the CLI."""
+    """A 3 x 3 grid over the paper's domain, run through the CLI on two workers."""
     out = tmp_path_factory.mktemp("envelope")
-    args = ["envelope", "--out", str(out), "--grid", "2", "--tol", str(TOL), "--quiet"]
-    assert main([*args, *SHORT_ARGS, "--workers", "2"]) == 0
+    args = ["envelope", "--out", str(out), "--grid", "3", "--quiet", "--workers", "2"]
+    assert main([*args, *SHORT_ARGS]) == 0
     return out, json.loads((out / "envelope.json").read_text())
 
 
-def test_outputs_written(sweep):
-    out, data = sweep
-    assert {"points", "fit", "bound", "paper", "config", "params", "gains"} <= set(data)
-    assert set(data["fit"]) >= {"c0", "c1", "c2", "r2", "max_residual"}
-    assert set(data["bound"]) >= {"c0", "c1", "c2"}
-    assert data["paper"] == {"c0": 12.0, "c1": 1.45, "c2": -0.20}
-    assert data["params"] == SwarmParams().to_dict()  # the robot swarm's defaults
-    assert len(data["points"]) == 4
-    for p in data["points"]:
-        assert {"T", "J", "exact", "experimental", "diff", "settled", "reached"} <= set(p)
-    rows = list(csv.DictReader((out / "envelope.csv").open()))
-    assert len(rows) == 4 and float(rows[0]["exact"]) == pytest.approx(data["points"][0]["exact"])
-    assert (out / "envelope.png").stat().st_size > 10_000
-    assert len(list((out / "results").glob("reg_*.json"))) == 4
+# --------------------------------------------------------------------------- search
 
 
-def test_every_point_settles(sweep):
-    _, data = sweep
-    for p in data["points"]:
-        assert p["settled"] and p["reached"], p
-        assert p["T_rel_error_max"] < 0.02 and p["J_rel_error_max"] < 0.02
-    assert data["unsettled"] == [] and data["unreached"] == []
+def _search(feasible, start=20.0, guess=10.0, floor=1.0, rel_tol=0.005, extra=()):
+    search = ThresholdSearch(lambda u: (feasible(u), {}), rel_tol=rel_tol)
+    search.from_above(start, guess, floor)
+    search.refine()
+    search.verify(extra)
+    return search
 
 
-def test_exact_and_experimental_agree(sweep):
-    _, data = sweep
-    for p in data["points"]:
-        assert abs(p["experimental"] - p["exact"]) <= TOL + AGREEMENT_MARGIN * p["exact"], p
-        assert p["diff"] == pytest.approx(p["experimental"] - p["exact"])
-    assert data["agreement"]["max_abs_diff"] == pytest.approx(
-        max(abs(p["diff"]) for p in data["points"])
+def _clean_above(trials, threshold):
+    return all(t.feasible for t in trials if t.bound >= threshold)
+
+
+def test_search_finds_a_monotone_threshold_from_above():
+    search = _search(lambda u: u >= 9.3)
+    thr, low = search.threshold, search.lower
+    assert low < 9.3 <= thr and thr - low <= 0.005 * thr
+    assert search.trials[0].phase == "start" and search.trials[0].bound == 20.0
+    assert _clean_above(search.trials, thr) and search.monotone
+    # verification ran above the threshold
+    assert any(t.phase == "verify" and t.bound > thr for t in search.trials)
+
+
+def test_search_moves_above_a_verified_violation():
+    # infeasible again in a band above the first threshold: the threshold must end
+    # above the band, with every larger tried bound feasible
+    band = (10.85, 11.0)  # the descent (11.6, 10.8, ...) passes it; a verify bound hits it
+    search = _search(lambda u: u >= 10.0 and not band[0] <= u <= band[1], extra=(10.9,))
+    assert not search.monotone and search.violations
+    assert search.threshold > band[1] and search.lower >= band[0]
+    assert _clean_above(search.trials, search.threshold)
+    assert search.threshold - search.lower <= 0.005 * search.threshold
+
+
+def test_threshold_definition_on_given_trials():
+    trials = [Trial(u, f, "x") for u, f in ((20, True), (15, True), (14, False), (13, True))]
+    assert threshold_of(trials) == (15, 14)
+    assert threshold_of([Trial(5, False, "x")])[0] == math.inf
+    assert threshold_of([Trial(5, True, "x")]) == (5, 0.0)
+
+
+# --------------------------------------------------------------------------- runs
+
+
+def test_mill_state_has_the_asked_temperature_and_potential():
+    config = EnvelopeConfig()
+    model = SwarmModel(config.params)
+    x, v = mill_state(4, 7.0, 9.0, np.random.default_rng(3), noise=0.0)
+    out = model.outputs(x, v)
+    assert out.temperature == pytest.approx(7.0) and out.potential == pytest.approx(9.0)
+    assert np.allclose(out.center, 0.0, atol=1e-12)
+    # seeded: the same seed gives the same state at every grid point
+    a, b = initial_condition(config, 4), initial_condition(config, 4)
+    assert np.array_equal(a[0], b[0]) and not np.array_equal(a[0], initial_condition(config, 5)[0])
+
+
+def test_trial_is_the_bound_schedule_closed_loop():
+    config = EnvelopeConfig(duration=3.0, steady_fraction=0.25)
+    model = SwarmModel(config.params)
+    ref = regulation_reference(12.0, 8.0)
+    x0, v0 = initial_condition(config, 0)
+    transient = pinv_transient(model, ref, config, x0, v0)
+    u = 0.97 * transient.window.max_abs_u  # active somewhere in the window
+    trial = qp_window(model, ref, config, transient.snapshot, u, stop_at_infeasible=False)
+    full = SwarmSimulation(
+        model,
+        ref,
+        controller=SlidingController(config.gains),
+        dt=config.dt,
+        allocation="qp",
+        bounds=BoundSchedule(1e12, u, transient.snapshot[2]),
     )
+    full.reset(x0, v0)
+    infeasible = 0
+    for i in range(config.steps):
+        if i == config.window_start:
+            assert np.array_equal(full.x, transient.snapshot[0])
+        rec = full.step()
+        infeasible += i >= config.window_start and not rec.allocation.feasible
+    assert infeasible == trial.infeasible_steps
+    assert trial.max_abs_u <= u * (1 + 1e-12)
 
 
-def test_one_step_window_agrees_within_tolerance():
-    # With a one-step window the QP trial starts from the pinv state and is judged on
-    # that step alone, so bisection and LP must agree to the bisection tolerance.
-    config = EnvelopeConfig(duration=4.0, steady_fraction=0.0025 / 4.0, tol=0.05)
-    assert config.window_steps == 1
-    for t_des, j_des in ((5.0, 5.0), (20.0, 20.0)):
-        p = regulation_point(t_des, j_des, config)
-        assert 0.0 <= p["experimental"] - p["exact"] <= config.tol
+def test_pruned_maximum_is_the_true_maximum():
+    config = EnvelopeConfig(duration=3.0, steady_fraction=0.3)
+    model = SwarmModel(config.params)
+    ref = regulation_reference(20.0, 5.0)
+    transient = pinv_transient(model, ref, config, *initial_condition(config, 1))
+    bound = transient.window.max_abs_u * 0.99
+    run = qp_window(model, ref, config, transient.snapshot, bound, record=True)
+    lp = WindowLP(run)
+    lp.samples(config.lp_stride)
+    pruned, _ = lp.maximum()
+    assert len(lp.values) < len(lp)  # pruning saved LPs
+    brute = max(WindowLP(run)(j) for j in range(len(lp)))
+    assert pruned == brute
 
 
-def test_signs_match_the_paper(sweep):
+def test_exact_never_exceeds_experimental_and_the_bound_below_fails():
+    config = EnvelopeConfig(duration=4.0, steady_fraction=0.25, initial_conditions=1)
+    res = measure_initial_condition(regulation_reference(20.0, 5.0), config, seed=3)
+    assert res["exact"] <= res["experimental"] * (1 + 1e-6)
+    assert res["rel_diff"] <= config.agreement_tol
+    assert res["experimental"] - res["lower"] <= config.rel_tol * res["experimental"]
+    tried = {t["bound"]: t["feasible"] for t in res["trials"]}
+    assert tried[res["lower"]] is False
+    assert all(f for u, f in tried.items() if u >= res["experimental"])
+    # the search started where the QP reproduces the unbounded loop
+    assert res["trials"][0]["phase"] == "start" and res["trials"][0]["feasible"]
+    assert res["trials"][0]["bound"] >= res["pinv_max_u"]
+
+
+# --------------------------------------------------------------------------- grid
+
+
+def test_envelope_json_keeps_its_shape(sweep):
+    out, data = sweep
+    assert {"points", "fit", "bound", "paper", "config", "statistic", "agreement"} <= set(data)
+    assert set(data["fit"]) >= {"c0", "c1", "c2", "r2"} and set(data["bound"]) >= {"c0", "c1"}
+    assert data["paper"] == {"c0": 12.0, "c1": 1.45, "c2": -0.20}
+    assert len(data["points"]) == 9
+    for p in data["points"]:
+        assert {"T", "J", "exact", "experimental", "reached"} <= set(p)
+        assert isinstance(p["reached"], bool) and isinstance(p["exact"], float)
+        assert len(p["ics"]) == 2 and [ic["seed"] for ic in p["ics"]] == [0, 1]
+    rows = list(csv.DictReader((out / "envelope.csv").open()))
+    assert len(rows) == 9 and float(rows[0]["experimental"]) == data["points"][0]["experimental"]
+    for name in ("envelope.png", "envelope-surface.png", "envelope-residuals.png"):
+        assert (out / name).stat().st_size > 10_000
+
+
+def test_point_statistic_is_the_worst_initial_condition(sweep):
     _, data = sweep
-    assert data["fit"]["c1"] > 0 and data["fit"]["c2"] < 0
-    assert data["signs"]["matches_paper"]
-    exact = {(p["T"], p["J"]): p["exact"] for p in data["points"]}
-    for j in (5.0, 20.0):
-        assert exact[(20.0, j)] > exact[(5.0, j)]  # grows with T
-    for t in (5.0, 20.0):
-        assert exact[(t, 5.0)] > exact[(t, 20.0)]  # falls with J
+    assert data["statistic"] == "worst"
+    for p in data["points"]:
+        exp = [ic["experimental"] for ic in p["ics"]]
+        assert p["experimental"] == max(exp) == p["experimental_worst"]
+        assert p["experimental_median"] == pytest.approx(np.median(exp))
+        assert p["exact"] == max(ic["exact"] for ic in p["ics"])
 
 
-def test_conservative_bound_covers_every_point(sweep):
+def test_every_point_is_reached_without_near_collisions(sweep):
+    _, data = sweep
+    assert data["unreached"] == [] and data["failed"] == []
+    for p in data["points"]:
+        assert p["reached"] and p["settled_fraction"] >= 0.99
+        assert p["T_rel_error_max"] < 0.02 and p["J_rel_error_max"] < 0.02
+        assert p["min_distance"] > 1.0, p  # members stay a metre apart or more
+
+
+def test_feasibility_is_monotone_over_the_tried_bounds(sweep):
+    _, data = sweep
+    for p in data["points"]:
+        assert p["monotone"] and p["verified"]
+        for ic in p["ics"]:
+            tried = [(t["bound"], t["feasible"]) for t in ic["trials"]]
+            above = [f for u, f in tried if u >= ic["experimental"]]
+            assert all(above) and len(above) >= 5
+            below = [u for u, f in tried if not f]
+            assert max(below) == ic["lower"] < ic["experimental"]
+            assert ic["experimental"] - ic["lower"] <= 0.005 * ic["experimental"]
+            # verified at the multiples of the point's statistic, for every initial condition
+            for bound in p["verify_bounds"]:
+                assert dict(tried)[bound] is True
+
+
+def test_exact_and_experimental_agree_within_ten_percent(sweep):
+    _, data = sweep
+    for p in data["points"]:
+        for ic in p["ics"]:
+            assert ic["exact"] <= ic["experimental"] * (1 + 1e-6)
+            assert ic["rel_diff"] <= 0.1
+        assert abs(p["rel_diff"]) <= 0.1 and p["agrees"]
+    assert data["agreement"]["within"] == 9
+    assert data["agreement"]["max_rel_diff"] == max(abs(p["rel_diff"]) for p in data["points"])
+
+
+def test_fit_has_r2_above_0_9_and_the_paper_signs(sweep):
+    _, data = sweep
+    fit = data["fit"]
+    assert fit["r2"] >= 0.9 and fit["n"] == 9
+    assert fit["c1"] > 0 and fit["c2"] < 0 and data["signs"]["matches_paper"]
+    x = np.array([[p["T"], p["J"]] for p in data["points"]])
+    y = np.array([p["experimental"] for p in data["points"]])
+    assert fit_linear(x, y)["r2"] == pytest.approx(fit["r2"])
+    exp = {(p["T"], p["J"]): p["experimental"] for p in data["points"]}
+    for j in (5.0, 12.5, 20.0):
+        assert exp[(20.0, j)] > exp[(5.0, j)]  # grows with T
+    for t in (5.0, 12.5, 20.0):
+        assert exp[(t, 5.0)] > exp[(t, 20.0)]  # falls with J
+
+
+def test_conservative_plane_lies_above_every_point(sweep):
     _, data = sweep
     for p in data["points"]:
         plane = predict(data["bound"], np.array([p["T"], p["J"]]))[0]
-        assert plane >= p["exact"] and plane >= p["experimental"]
+        assert plane >= p["experimental"] and plane >= p["exact"]
+        assert plane >= max(ic["experimental"] for ic in p["ics"])
     assert data["bound"]["c1"] == data["fit"]["c1"] and data["bound"]["shift"] >= 0
 
 
 def test_resume_loads_every_point(sweep):
     out, data = sweep
-    again = run_envelope(EnvelopeConfig(grid=2, tol=TOL, **SHORT), out, progress=False)
-    assert again["timing"]["computed"] == 0 and again["timing"]["loaded"] == 4
+    again = run_envelope(EnvelopeConfig(grid=3, **SHORT), out, progress=False, plot=False)
+    assert again["timing"]["computed"] == 0 and again["timing"]["loaded"] == 9
     assert again["fit"] == data["fit"]
+
+
+def test_timings_split_into_lp_qp_and_runs(sweep):
+    _, data = sweep
+    t = data["timing"]
+    assert 0 < t["qp_s"] < t["trial_s"] and t["lp_s"] > 0 and t["sim_s"] > 0
+    assert t["sim_s"] + t["trial_s"] + t["lp_s"] <= t["cpu_s"] * (1 + 1e-9)
+
+
+# --------------------------------------------------------------------------- check
+
+
+def _check_json(capsys, argv):
+    code = main(argv)
+    return code, json.loads(capsys.readouterr().out)
+
+
+def test_check_json_fields_are_typed(sweep, capsys):
+    out, data = sweep
+    p = data["points"][4]
+    base = ["envelope-check", "--T", str(p["T"]), "--J", str(p["J"]), "--json"]
+    base += ["--fit", str(out / "envelope.json")]
+    plane = predict(data["bound"], np.array([p["T"], p["J"]]))[0]
+    code, res = _check_json(capsys, [*base, "--u-max", str(plane + 1.0), "--simulate"])
+    assert code == 0
+    assert res["inside_bound"] is True and isinstance(res["simulated_feasible"], bool)
+    assert isinstance(res["threshold"], float) and isinstance(res["margin"], float)
+    assert res["margin"] == pytest.approx(1.0) and res["bound"] == pytest.approx(plane)
+    assert res["grid_threshold"] == pytest.approx(p["experimental"])
+    code, res = _check_json(capsys, [*base, "--u-max", str(0.5 * p["experimental"]), "--simulate"])
+    assert code == 1 and res["inside_bound"] is False and res["simulated_feasible"] is False
+    assert res["margin"] < 0
+
+
+@pytest.mark.parametrize("factor", [1.1, 1.35, 1.7])
+def test_multiples_of_a_corner_threshold_simulate_feasible(sweep, factor):
+    out, data = sweep
+    for p in data["points"]:
+        if p["T"] in (5.0, 20.0) and p["J"] in (5.0, 20.0):
+            res = check_design_point(
+                p["T"], p["J"], factor * p["experimental"], fit=out / "envelope.json", simulate=True
+            )
+            assert res["simulated_feasible"] is True, (p["T"], p["J"], factor)
+            assert len(res["simulation"]["initial_conditions"]) == 2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("factor", [1.1, 1.35, 1.7])
+def test_multiples_of_every_threshold_simulate_feasible(sweep, factor):
+    out, data = sweep
+    for p in data["points"]:
+        res = check_design_point(
+            p["T"], p["J"], factor * p["experimental"], fit=out / "envelope.json", simulate=True
+        )
+        assert res["simulated_feasible"] is True, (p["T"], p["J"], factor)
+
+
+def test_check_prediction_from_coefficients():
+    fit = {"bound": {"c0": 10.0, "c1": 1.0, "c2": -0.5}}
+    inside = check_design_point(10, 12, 17, fit=fit)
+    assert inside["bound"] == pytest.approx(14.0) and inside["margin"] == pytest.approx(3.0)
+    assert inside["inside_bound"] is True and not inside["extrapolated"]
+    outside = check_design_point(10, 12, 13, fit=fit)
+    assert outside["inside_bound"] is False and outside["margin"] == pytest.approx(-1.0)
+    assert check_design_point(30, 12, 100, fit=fit)["extrapolated"]
+    with pytest.raises(InvalidValueError, match=r"lacks \['c3', 'c4'\]"):
+        check_design_point(10, 12, 17, t_rate=1.0, fit=fit)
+    tracking = {"bound": {"c0": 10.0, "c1": 1.0, "c2": -0.5, "c3": 2.0, "c4": 0.5}}
+    res = check_design_point(10, 12, 17, t_rate=1.0, j_accel=2.0, fit=tracking)
+    assert res["bound"] == pytest.approx(17.0) and res["inside_bound"]
+
+
+# --------------------------------------------------------------------------- fits, input
 
 
 def test_fit_recovers_a_plane_and_bound_is_upper():
@@ -127,142 +344,128 @@ def test_fit_recovers_a_plane_and_bound_is_upper():
     fit = fit_linear(x, noisy)
     bound = conservative_bound(fit, x, noisy)
     assert np.all(predict(bound, x) >= noisy)
-    assert bound["shift"] == pytest.approx(np.max(noisy - predict(fit, x)), abs=1e-6)
-    with pytest.raises(ValueError, match="at least 3 points"):
+    with pytest.raises(InvalidValueError, match="at least 3 points"):
         fit_linear(x[:2], y[:2])
-
-
-def test_pruned_maximum_is_the_true_maximum():
-    # default window (3.6 s): its maximum is a near-collision spike, so pruning pays
-    config = EnvelopeConfig()
-    model = SwarmModel(config.params)
-    run = _pinv_run(model, _regulation_reference(5.0, 5.0, 2), config)
-    lp = _LpCache(run)
-    pruned, _ = _exact_max(lp)
-    brute = max(lp(j) for j in range(config.window_steps))
-    assert pruned == brute
-    # with samples already computed (as the sweep's quantile samples are) it prunes
-    seeded = _LpCache(run)
-    for j in range(0, config.window_steps, 4):
-        seeded(j)
-    before = len(seeded.values)
-    assert _exact_max(seeded)[0] == brute
-    assert before <= len(seeded.values) < config.window_steps / 2
-
-
-def test_trial_from_snapshot_equals_full_run_with_bound_schedule():
-    # The experimental protocol: unbounded transient, bound U in the window.
-    config = EnvelopeConfig(duration=2.0, steady_fraction=0.25)
-    model = SwarmModel(config.params)
-    ref = _regulation_reference(12.0, 8.0, 2)
-    run = _pinv_run(model, ref, config)
-    x_w, v_w, t_w = run.snapshot
-    u = 0.9 * float(run.window_umax.max())  # active somewhere in the window
-    short = _qp_window(model, ref, config, run.snapshot, u, stop_at_infeasible=False)
-    from swarm_env.core.sliding import SlidingController
-    from swarm_env.studies.envelope import _initial
-
-    full = SwarmSimulation(
-        model,
-        ref,
-        controller=SlidingController(config.gains),
-        dt=config.dt,
-        allocation="qp",
-        bounds=BoundSchedule(1e12, u, t_w),
-    )
-    full.reset(*_initial(config))
-    infeasible = 0
-    for i in range(config.steps):
-        if i == config.window_start:
-            assert np.array_equal(full.x, x_w) and np.array_equal(full.v, v_w)
-        rec = full.step()
-        infeasible += i >= config.window_start and not rec.allocation.feasible
-    assert infeasible == short["infeasible_steps"]
-
-
-@pytest.mark.slow
-def test_tracking_fit_has_rate_terms_and_bounds_every_sample(tmp_path):
-    args = ["envelope", "--tracking", "--out", str(tmp_path), "--grid", "2", "--quiet"]
-    args += ["--duration", "6", "--steady-fraction", "0.5", "--workers", "2"]
-    assert main(args) == 0
-    data = json.loads((tmp_path / "tracking.json").read_text())
-    assert set(data["fit"]) >= {"c0", "c1", "c2", "c3", "c4", "r2", "max_residual"}
-    rows = list(csv.DictReader((tmp_path / "tracking.csv").open()))
-    assert len(rows) == data["samples"] > 100
-    x = np.array([[float(r[c]) for c in ("T", "J", "T_rate", "J_accel")] for r in rows])
-    y = np.array([float(r["bound"]) for r in rows])
-    reached = np.array([r["reached"] == "True" for r in rows])
-    assert np.all(predict(data["bound"], x[reached]) >= y[reached])
-    assert np.ptp(x[:, 2]) > 1.0 and np.ptp(x[:, 3]) > 1.0  # T' and J'' vary
-    assert (tmp_path / "tracking.png").exists()
-    # a positive J_des'' lowers |nu_J| (ring lever arm -1 / sqrt(2 M J), docs)
-    assert -0.2 < data["sensitivity"]["J_accel"] < 0
-
-
-def test_check_design_point_prediction():
-    fit = {"bound": {"c0": 10.0, "c1": 1.0, "c2": -0.5}}
-    inside = check_design_point(10, 12, 17, fit=fit)
-    assert inside["predicted"] == pytest.approx(14.0) and inside["margin"] == pytest.approx(3.0)
-    assert inside["inside"] and not inside["extrapolated"]
-    outside = check_design_point(10, 12, 13, fit=fit)
-    assert not outside["inside"] and outside["margin"] == pytest.approx(-1.0)
-    assert check_design_point(30, 12, 100, fit=fit)["extrapolated"]
-    with pytest.raises(ValueError, match=r"lacks \['c3', 'c4'\]"):
-        check_design_point(10, 12, 17, t_rate=1.0, fit=fit)
-    tracking = {"bound": {"c0": 10.0, "c1": 1.0, "c2": -0.5, "c3": 2.0, "c4": 0.5}}
-    res = check_design_point(10, 12, 17, t_rate=1.0, j_accel=2.0, fit=tracking)
-    assert res["predicted"] == pytest.approx(17.0) and res["inside"]
-
-
-def test_check_cli_with_fit_and_simulation(sweep, capsys):
-    out, data = sweep
-    fit = str(out / "envelope.json")
-    b = data["bound"]
-    plane = b["c0"] + b["c1"] * 10 + b["c2"] * 12
-    base = ["envelope-check", "--T", "10", "--J", "12", "--fit", fit, *SHORT_ARGS]
-    assert main([*base, "--u-max", str(plane + 1)]) == 0
-    assert "INSIDE" in capsys.readouterr().out
-    assert main([*base, "--u-max", str(plane - 1)]) == 1
-    assert "OUTSIDE" in capsys.readouterr().out
-    # a generous bound is feasible in closed loop, a tiny one is not
-    assert main([*base, "--u-max", str(plane + 50), "--simulate"]) == 0
-    assert "feasible" in capsys.readouterr().out
-    assert main([*base, "--u-max", "2", "--simulate", "--json"]) == 1
-    res = json.loads(capsys.readouterr().out)
-    assert res["simulation"]["feasible"] is False and res["simulation"]["infeasible_steps"] > 0
 
 
 @pytest.mark.parametrize(
     "argv, message",
     [
         (["envelope", "--grid", "1"], "grid must be an integer >= 2, got 1"),
-        (["envelope", "--tol", "-0.5"], "tol (N) must be a finite number > 0, got -0.5"),
+        (["envelope", "--rel-tol", "-0.5"], "rel_tol must be in (0, 0.5), got -0.5"),
         (["envelope", "--members", "1"], "num_members must be an integer >= 2, got 1"),
-        (["envelope", "--steady-fraction", "1.5"], "steady_fraction must be in (0, 1], got 1.5"),
+        (["envelope", "--ics", "0"], "initial_conditions must be an integer >= 1, got 0"),
+        (["envelope", "--statistic", "max"], "statistic must be one of ['worst', 'median']"),
+        (["envelope", "--steady-fraction", "1.5"], "steady_fraction must be in (0, 1), got 1.5"),
         (["envelope", "--t-range", "20", "5"], "t_range must satisfy 0 < low < high"),
         (["envelope", "--address", "auto"], "--address auto needs --ray"),
         (["envelope", "--tracking", "--amplitude-t", "6"], "amplitude_t=6.0 must be below"),
+        (["envelope", "--tracking", "--rates", "1", "2", "3"], "--rates takes pairs"),
         (["envelope-check", "--T", "10", "--J", "12", "--u-max", "0"], "u_max (N) must be"),
         (["envelope-check", "--T", "10", "--J", "12", "--u-max", "-3"], "got -3.0"),
         (["envelope-check", "--T", "-1", "--J", "12", "--u-max", "3"], "T must be"),
+        (["envelope-check", "--T", "1", "--J", "1", "--u-max", "3", "--fit", "nope.json"], "nope"),
     ],
 )
-def test_bad_input_names_the_value(argv, message, capsys, tmp_path):
+def test_bad_input_names_the_value(argv, message, capsys):
     assert main([*argv, "--quiet"] if argv[0] == "envelope" else argv) == 2
     assert message in capsys.readouterr().err
 
 
 def test_bad_config_values():
-    with pytest.raises(ValueError, match="grid must be an integer >= 2, got 0"):
+    with pytest.raises(InvalidValueError, match="grid must be an integer >= 2, got 0"):
         EnvelopeConfig(grid=0)
-    with pytest.raises(ValueError, match="tol"):
-        EnvelopeConfig(tol=float("nan"))
-    with pytest.raises(ValueError, match="window steps"):
+    with pytest.raises(InvalidValueError, match="rel_tol"):
+        EnvelopeConfig(rel_tol=float("nan"))
+    with pytest.raises(InvalidValueError, match="window steps"):
         EnvelopeConfig(duration=0.001)
-    with pytest.raises(ValueError, match="amplitude_j=7"):
+    with pytest.raises(InvalidValueError, match=r"verify_factors\[1\] must be"):
+        EnvelopeConfig(verify_factors=(1.1, 0.9))
+    with pytest.raises(InvalidValueError, match="amplitude_j=7"):
         TrackingConfig(amplitude_j=7.0)
-    with pytest.raises(FileNotFoundError, match="nope.json"):
-        check_design_point(10, 12, 17, fit="nope.json")
+    with pytest.raises(InvalidValueError, match="rates must be a non-empty sequence"):
+        TrackingConfig(rates=((1.0,),))
+
+
+def test_config_round_trips_through_json():
+    for cfg in (EnvelopeConfig(grid=3, statistic="median"), TrackingConfig(rates=((1, 3),))):
+        data = json.loads(json.dumps(cfg.to_dict()))
+        assert type(cfg).from_dict(data).to_dict() == cfg.to_dict()
+
+
+def test_modules_are_small_and_import_no_upper_layer():
+    for path in PACKAGE.glob("*.py"):
+        text = path.read_text()
+        assert text.count("\n") <= 400, path.name
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                assert not node.module.startswith(
+                    ("swarm_env.envs", "swarm_env.rl", "swarm_env.cli")
+                )
+
+
+def test_bench_is_found_in_the_checkout():
+    from swarm_env.cli.envelope import _bench_module
+
+    bench = _bench_module()
+    assert callable(bench.bench_envelope) and callable(bench.format_bench)
+    text = bench.format_bench(
+        {
+            "points": 4,
+            "grid": 2,
+            "initial_conditions": 1,
+            "cores": 2,
+            "rows": [
+                {
+                    "workers": 1,
+                    "wall_s": 10.0,
+                    "speedup": 1.0,
+                    "pool_efficiency": 0.99,
+                    "load_before": 0.1,
+                    "load_after": 1.0,
+                },
+                {
+                    "workers": 2,
+                    "wall_s": 5.5,
+                    "speedup": 10 / 5.5,
+                    "pool_efficiency": 0.9,
+                    "load_before": 1.0,
+                    "load_after": 2.0,
+                },
+            ],
+            "cpu_s": 9.9,
+            "sim_s": 2.0,
+            "trial_s": 6.0,
+            "qp_s": 2.0,
+            "lp_s": 1.5,
+            "lp_calls": 1000,
+            "qp_steps": 10000,
+            "lp_ms_per_call": 1.5,
+            "qp_us_per_step": 200,
+        }
+    )
+    assert "1.82" in text and "15.2 %" in text  # speed-up and the LP's share
+
+
+# --------------------------------------------------------------------------- slow
+
+
+@pytest.mark.slow
+def test_tracking_fit_has_rate_terms_and_bounds_every_case(tmp_path):
+    args = ["envelope", "--tracking", "--out", str(tmp_path), "--grid", "2", "--quiet"]
+    args += ["--duration", "6", "--steady-fraction", "0.4", "--workers", "2"]
+    assert main(args) == 0
+    data = json.loads((tmp_path / "tracking.json").read_text())
+    assert set(data["fit"]) >= {"c0", "c1", "c2", "c3", "c4", "r2", "max_residual"}
+    assert len(data["points"]) == 12  # 4 offsets x 3 rate pairs
+    for p in data["points"]:
+        x = np.array([p["T0"], p["J0"], p["T_rate"], p["J_accel"]])
+        assert predict(data["bound"], x)[0] >= p["experimental"]
+        assert p["exact"] <= p["experimental"] * (1 + 1e-6) and abs(p["rel_diff"]) <= 0.1
+        assert p["monotone"]
+    rates = {(p["T_rate"], p["J_accel"]) for p in data["points"]}
+    assert rates == {(2.0, 2.0), (4.0, 2.0), (2.0, 8.0)}
+    assert (tmp_path / "tracking.png").exists()
 
 
 @pytest.mark.slow
@@ -272,18 +475,11 @@ def test_ray_path_matches_local(sweep, tmp_path):
     if ray.is_initialized():
         pytest.skip("a Ray instance is already running in this process")
     res = run_envelope(
-        EnvelopeConfig(grid=2, tol=TOL, **SHORT), tmp_path, ray=True, workers=2, progress=False
+        EnvelopeConfig(grid=3, **SHORT), tmp_path, ray=True, workers=2, progress=False, plot=False
     )
     assert not ray.is_initialized()  # the instance it started is shut down
-    assert res["timing"]["computed"] == 4 and res["failed"] == []
+    assert res["timing"]["computed"] == 9 and res["failed"] == []
     local = {(p["T"], p["J"]): p for p in data["points"]}
     for p in res["points"]:
         assert p["exact"] == local[(p["T"], p["J"])]["exact"]
         assert p["experimental"] == local[(p["T"], p["J"])]["experimental"]
-
-
-def test_ring_estimate_tracks_the_median_bound(sweep):
-    # the physical scaling of docs/envelope.md: (2 M T + g sum(A - B r)) / (g sqrt(2 M J))
-    _, data = sweep
-    for p in data["points"]:
-        assert 0.8 <= p["ring_estimate"] / p["median_bound"] <= 1.3, p
