@@ -118,7 +118,7 @@ def test_failed_run_keeps_what_it_finished(tmp_path, monkeypatch):
 def test_bad_config_values_name_the_field():
     with pytest.raises(ValueError, match="control_hz=70 must divide physics_hz=240"):
         TwoLoopConfig(control_hz=70)
-    with pytest.raises(ValueError, match="window=0.03 s must be a positive multiple"):
+    with pytest.raises(ValueError, match="window=0.03 s must be a whole number of control periods"):
         TwoLoopConfig(window=0.03)
     with pytest.raises(ValueError, match="duration must be > 0"):
         WmrConfig(duration=0.0)

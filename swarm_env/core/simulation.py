@@ -20,6 +20,12 @@ import numpy as np
 from swarm_env.allocation import AllocationResult, QPAllocator, allocate
 from swarm_env.core.model import SwarmEvaluation, SwarmModel
 from swarm_env.core.references import Reference
+from swarm_env.core.safety import (
+    SafetyConfig,
+    acceleration_bounds,
+    barrier_rows,
+    free_acceleration,
+)
 from swarm_env.core.sliding import ControlOutput, SlidingController
 
 __all__ = [
@@ -30,6 +36,7 @@ __all__ = [
     "initial_state",
     "INTEGRATORS",
     "ALLOCATION_METHODS",
+    "SafetyConfig",
 ]
 
 INTEGRATORS = ("rk4", "euler")
@@ -87,7 +94,11 @@ class BoundSchedule:
 
 @dataclass(frozen=True)
 class StepRecord:
-    """What one control step computed (arrays are fresh copies)."""
+    """What one control step computed (arrays are fresh copies).
+
+    ``safety_rows`` is the number of pairwise barrier rows the allocation had to
+    consider (0 without :class:`SafetyConfig` or when no pair was near).
+    """
 
     t: float
     control: ControlOutput
@@ -95,6 +106,7 @@ class StepRecord:
     evaluation: SwarmEvaluation
     bound: float | None
     u: np.ndarray = field(repr=False)
+    safety_rows: int = 0
 
 
 def initial_state(
@@ -154,6 +166,11 @@ class SwarmSimulation:
         ``"pinv"`` is eq. (32), unbounded; ``"qp"`` is eq. (33) with ``bounds``.
     bounds : BoundSchedule or float, optional
         Symmetric bound on every force component; required for ``"qp"``.
+    safety : SafetyConfig, optional
+        Pairwise collision barriers and acceleration limits added to the allocation
+        as hard constraints of the same QP (:mod:`swarm_env.core.safety`); None (the
+        default) is the paper's plain allocation.  With ``allocation="pinv"`` it is the
+        minimum-norm allocation subject to those constraints only.
     """
 
     def __init__(
@@ -167,6 +184,7 @@ class SwarmSimulation:
         integrator: str = "rk4",
         allocation: str = "pinv",
         bounds: BoundSchedule | float | None = None,
+        safety: SafetyConfig | None = None,
     ) -> None:
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
@@ -180,6 +198,8 @@ class SwarmSimulation:
             if not (math.isfinite(bounds) and bounds > 0):
                 raise ValueError(f"bounds must be finite and > 0, got {bounds}")
             bounds = BoundSchedule(float(bounds), float(bounds), 0.0)
+        if safety is not None and not isinstance(safety, SafetyConfig):
+            raise TypeError(f"safety must be a SafetyConfig or None, got {type(safety).__name__}")
         self.model = model
         self.reference = reference
         self.controller = controller if controller is not None else SlidingController()
@@ -188,11 +208,14 @@ class SwarmSimulation:
         self.integrator = integrator
         self.allocation = allocation
         self.bounds = bounds
+        self.safety = safety
         m, n = model.num_members, model.dim
-        self._qp = QPAllocator(n + 2, n * m) if allocation == "qp" else None
+        constrained = allocation == "qp" or safety is not None
+        self._qp = QPAllocator(n + 2, n * m) if constrained else None
         self.t = 0.0
         self.x = np.zeros((m, n))
         self.v = np.zeros((m, n))
+        self.end_acceleration = np.zeros((m, n))
 
     # ------------------------------------------------------------------ state
     def reset(self, x: np.ndarray, v: np.ndarray, t: float = 0.0) -> None:
@@ -219,12 +242,40 @@ class SwarmSimulation:
             nu = np.asarray(nu, dtype=float)
             ctrl = ControlOutput(nu, ctrl.sliding, ctrl.layers, ctrl.center_error)
         bound = self.bounds(self.t) if self.bounds is not None else None
-        if self._qp is not None:
+        rows = 0
+        if self.safety is not None:
+            res, rows = self._safe_allocation(ev, ctrl.nu, bound)
+        elif self._qp is not None:
             res = self._qp.solve(ev.effectiveness, ctrl.nu, -bound, bound)
         else:
             res = allocate(ev.effectiveness, ctrl.nu, method="pinv")
         u = res.u.reshape(self.model.num_members, self.model.dim)
-        return StepRecord(self.t, ctrl, res, ev, bound, u)
+        return StepRecord(self.t, ctrl, res, ev, bound, u, rows)
+
+    def _safe_allocation(
+        self, ev: SwarmEvaluation, nu: np.ndarray, bound: float | None
+    ) -> tuple[AllocationResult, int]:
+        """The allocation with the barrier rows and acceleration limits of ``safety``."""
+        model, cfg = self.model, self.safety
+        assert cfg is not None and self._qp is not None
+        k = model.num_members * model.dim
+        limit = np.inf if bound is None else bound
+        lo, hi = np.full(k, -limit), np.full(k, limit)
+        a_free = free_acceleration(
+            model.gain,
+            model.damping_rate,
+            model.params.mass,
+            self.v,
+            ev.interaction,
+            self.disturbance_at(self.t),
+        )
+        if cfg.acceleration is not None:
+            lo, hi = acceleration_bounds(a_free, model.gain, cfg.acceleration, lo, hi)
+        found = barrier_rows(self.x, self.v, a_free, model.gain, cfg, lo, hi)
+        if found is None:
+            return self._qp.solve(ev.effectiveness, nu, lo, hi), 0
+        G, h, _ = found
+        return self._qp.solve(ev.effectiveness, nu, lo, hi, G=G, h=h), G.shape[0]
 
     def advance(
         self, u: np.ndarray, dt: float | None = None, *, interaction: np.ndarray | None = None
@@ -242,7 +293,9 @@ class SwarmSimulation:
         -------
         (M, n) array
             The member accelerations at the start of the step (m/s^2), i.e. the
-            member paths' second derivative that a tracker follows.
+            member paths' second derivative that a tracker follows.  The acceleration
+            at the step's end (RK4's last stage; the start value for Euler) is left in
+            :attr:`end_acceleration`, so the path can be interpolated in between.
         """
         dt = self.dt if dt is None else dt
         acc = self.model.acceleration
@@ -251,6 +304,7 @@ class SwarmSimulation:
         if self.integrator == "euler":
             v = v + dt * a0
             x = x + dt * v
+            self.end_acceleration = a0
         else:
             dm = self.disturbance_at(t + dt / 2)
             d1 = self.disturbance_at(t + dt)
@@ -263,6 +317,7 @@ class SwarmSimulation:
             k4x = v + dt * k3v
             x = x + dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
             v = v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+            self.end_acceleration = k4v
         self.x, self.v, self.t = x, v, t + dt
         return a0
 

@@ -6,6 +6,17 @@ debug lines, so paths, markers and the text overlay are painted onto the returne
 PIL, after projecting world points with the same view and projection matrices the renderer
 used (:meth:`Camera.project`). The matrices are built here in numpy with the OpenGL
 conventions PyBullet uses, so this module never touches the physics engine.
+
+Camera presets (:data:`CAMERAS`, :func:`camera_preset`):
+
+``"follow"``
+    An oblique perspective (pitch -35 deg, looking north) whose target follows the
+    swarm's center, close enough that the robots' chassis, nose plates and wheels show.
+``"overview"``
+    Top-down, fixed, framing the whole desired path and the swarm around it.
+
+The overlay's text and line widths scale with the image height, so it stays legible from
+320 x 240 to 1280 x 720.
 """
 
 from __future__ import annotations
@@ -20,18 +31,29 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from PIL import Image, ImageColor, ImageDraw, ImageFont
 
+from swarm_env.validation import choice
+
 if TYPE_CHECKING:
     from swarm_env.robots.world import RobotWorld
 
-__all__ = ["Camera", "render_frame"]
+__all__ = ["CAMERAS", "Camera", "camera_preset", "overlay_scale", "render_frame"]
+
+#: Names of the camera presets (see the module docstring).
+CAMERAS: tuple[str, ...] = ("follow", "overview")
 
 #: A colour: a PIL colour string ("red", "#1f77b4") or an RGB(A) tuple of ints 0-255.
 Color = str | Sequence[int]
 
-_MARKER_RADIUS_PX = 4
+_MARKER_RADIUS_PX = 4  # at 360 px image height; scaled with overlay_scale()
 _PATH_WIDTH_PX = 2
 _OVERLAY_ALPHA = 0.6  # opacity of the dark box behind the overlay text
 _OVERLAY_PAD_PX = 4
+_FONT_PX = 15  # overlay text height at 360 px image height
+
+
+def overlay_scale(height: int) -> float:
+    """Size factor of text, markers and line widths for an image ``height`` px tall."""
+    return max(0.75, height / 360.0)
 
 
 @dataclass(frozen=True)
@@ -166,6 +188,48 @@ class Camera:
             far=distance + 10.0,
         )
 
+    @classmethod
+    def follow(
+        cls,
+        center: ArrayLike,
+        *,
+        distance: float = 12.0,
+        pitch: float = -35.0,
+        yaw: float = 90.0,
+        width: int = 480,
+        height: int = 360,
+        fov: float = 45.0,
+    ) -> Camera:
+        """Oblique perspective camera looking at ``center`` (the ``"follow"`` preset).
+
+        Parameters
+        ----------
+        center : (x, y), metres
+            Ground point to look at, e.g. the robots' center this frame.
+        distance, pitch, yaw, fov : float
+            As for :class:`Camera`; the defaults show a 6-robot swarm of J = 30 m^2
+            (about 3.2 m rms from its center) with the robots at 25-60 px at 480 x 360.
+        width, height : int, pixels
+        """
+        x, y = np.asarray(center, dtype=float).reshape(2)
+        return cls(
+            target=(float(x), float(y)),
+            distance=distance,
+            pitch=pitch,
+            yaw=yaw,
+            fov=fov,
+            width=width,
+            height=height,
+            near=0.1,
+            far=distance + 60.0,
+        )
+
+    @functools.cached_property
+    def _matrices(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        view = self.view_matrix()
+        proj = self.projection_matrix()
+        return view, proj, proj @ view
+
     @property
     def eye(self) -> NDArray[np.float64]:
         """Eye position (3,), metres."""
@@ -240,7 +304,7 @@ class Camera:
         homogeneous[:, : pts.shape[1]] = pts
         if pts.shape[1] == 2:
             homogeneous[:, 2] = z
-        clip = homogeneous @ (self.projection_matrix() @ self.view_matrix()).T
+        clip = homogeneous @ self._matrices[2].T
         w = clip[:, 3]
         visible = (w > self.near) & (w < self.far)
         safe_w = np.where(visible, w, 1.0)  # avoid dividing by ~0 for points behind the eye
@@ -288,11 +352,11 @@ def render_frame(
     RuntimeError
         If the world is closed.
     """
-    image = world.camera_image(
-        camera.view_matrix(), camera.projection_matrix(), camera.width, camera.height
-    )
+    view, proj, _ = camera._matrices
+    image = world.camera_image(view, proj, camera.width, camera.height)
     if not (overlay or paths or markers):
         return image
+    scale = overlay_scale(camera.height)
     canvas = Image.fromarray(image)
     draw = ImageDraw.Draw(canvas)
     for index, entry in enumerate(paths or ()):
@@ -303,10 +367,11 @@ def render_frame(
             raise ValueError(f"paths[{index}] points must be (K, 2), got shape {points.shape}")
         fill = _color(entry[1], f"paths[{index}] color")
         width = int(entry[2]) if len(entry) == 3 else _PATH_WIDTH_PX
+        width = max(1, round(width * scale))
         pixels, visible = camera.project(points)
         for run in _visible_runs(pixels, visible):
-            if len(run) >= 2:
-                draw.line(run, fill=fill, width=width, joint="curve")
+            if len(run) >= 4:
+                draw.line(run, fill=fill, width=width)
     for index, entry in enumerate(markers or ()):
         if len(entry) != 2:
             raise ValueError(f"markers[{index}] must be ((x, y), color), got {entry!r}")
@@ -317,22 +382,23 @@ def render_frame(
         pixels, visible = camera.project(point[None, :])
         if visible[0]:
             cx, cy = pixels[0]
-            r = _MARKER_RADIUS_PX
+            r = _MARKER_RADIUS_PX * scale
             draw.ellipse((cx - r, cy - r, cx + r, cy + r), fill=fill, outline=(0, 0, 0))
     if overlay:
-        _draw_overlay(canvas, overlay)
-    return np.asarray(canvas, dtype=np.uint8).copy()
+        _draw_overlay(canvas, overlay, scale)
+    return np.array(canvas, dtype=np.uint8)
 
 
-def _visible_runs(pixels: NDArray, visible: NDArray) -> list[list[tuple[float, float]]]:
-    """Split a projected polyline into runs of consecutive visible points."""
-    runs: list[list[tuple[float, float]]] = [[]]
-    for (x, y), ok in zip(pixels.tolist(), visible.tolist(), strict=True):
-        if ok:
-            runs[-1].append((x, y))
-        elif runs[-1]:
-            runs.append([])
-    return runs
+def _visible_runs(pixels: NDArray, visible: NDArray) -> list[list[float]]:
+    """Split a projected polyline into runs of consecutive visible points (flat x, y lists)."""
+    if visible.all():
+        return [pixels.ravel().tolist()]
+    cuts = np.flatnonzero(np.diff(visible.astype(np.int8))) + 1
+    return [
+        chunk.ravel().tolist()
+        for chunk, ok in zip(np.split(pixels, cuts), np.split(visible, cuts), strict=True)
+        if ok[0]
+    ]
 
 
 def _color(value: Color, what: str) -> tuple[int, ...]:
@@ -351,12 +417,18 @@ def _color(value: Color, what: str) -> tuple[int, ...]:
     return rgb
 
 
-@functools.lru_cache(maxsize=1)
-def _font() -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
-    return ImageFont.load_default()
+@functools.lru_cache(maxsize=8)
+def _font(size: int) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
+    # Pillow's built-in scalable font (FreeType); the bitmap font where FreeType is missing.
+    try:
+        return ImageFont.load_default(size=size)
+    except (TypeError, ImportError, OSError):  # pragma: no cover - Pillow < 10.1
+        return ImageFont.load_default()
 
 
-def _draw_overlay(canvas: Image.Image, overlay: Mapping[str, str | float]) -> None:
+def _draw_overlay(
+    canvas: Image.Image, overlay: Mapping[str, str | float], scale: float = 1.0
+) -> None:
     """Text lines in a semi-transparent dark box at the top-left corner (in place)."""
     lines = []
     for key, value in overlay.items():
@@ -369,8 +441,8 @@ def _draw_overlay(canvas: Image.Image, overlay: Mapping[str, str | float]) -> No
         lines.append(f"{key} = {text}")
     text = "\n".join(lines)
     draw = ImageDraw.Draw(canvas)
-    font = _font()
-    pad = _OVERLAY_PAD_PX
+    font = _font(round(_FONT_PX * scale))
+    pad = round(_OVERLAY_PAD_PX * scale)
     left, top, right, bottom = draw.multiline_textbbox((pad, pad), text, font=font)
     box = (0, 0, min(canvas.width, int(right) + pad), min(canvas.height, int(bottom) + pad))
     # Blend only the box region: cheaper than compositing a full-frame RGBA layer.
@@ -378,3 +450,37 @@ def _draw_overlay(canvas: Image.Image, overlay: Mapping[str, str | float]) -> No
     region *= 1.0 - _OVERLAY_ALPHA
     canvas.paste(Image.fromarray(region.astype(np.uint8)), box[:2])
     draw.multiline_text((pad, pad), text, fill=(255, 255, 255), font=font)
+
+
+def camera_preset(
+    name: str,
+    *,
+    center: ArrayLike,
+    view_radius: float,
+    width: int = 480,
+    height: int = 360,
+    origin: ArrayLike = (0.0, 0.0),
+) -> Camera:
+    """The camera of a preset for one frame.
+
+    Parameters
+    ----------
+    name : {"follow", "overview"}
+        See :data:`CAMERAS` and the module docstring.
+    center : (x, y), metres
+        The swarm's center this frame (the ``"follow"`` camera looks at it).
+    view_radius : float, metres
+        Radius around ``origin`` that the ``"overview"`` shows.
+    width, height : int, pixels
+    origin : (x, y), metres
+        Center of the ``"overview"`` (the desired path's center).
+
+    Raises
+    ------
+    InvalidValueError
+        For an unknown preset name (the message lists the presets).
+    """
+    choice("camera", name, CAMERAS)
+    if name == "overview":
+        return Camera.framing(origin, view_radius, width=width, height=height)
+    return Camera.follow(center, width=width, height=height)

@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from swarm_env.robots.model import RobotModel
 from swarm_env.validation import finite_array, positive_float
 
-__all__ = ["DFLTracker", "WheelCommand", "integrate_unicycle"]
+__all__ = ["DFLTracker", "WheelCommand", "integrate_unicycle", "wheel_command"]
 
 FloatArray = NDArray[np.float64]
 
@@ -180,24 +180,45 @@ class DFLTracker:
         ad = finite_array("ref_acc", ref_acc, (n, 2))
         step = positive_float("dt", dt)
         if speed is not None:
-            self._xi = finite_array("speed", speed, (n,)).copy()
+            speed = finite_array("speed", speed, (n,))
+        if velocity is not None:
+            velocity = finite_array("velocity", velocity, (n, 2))
+        return self.step(p, th, pd, vd, ad, step, velocity, speed)
 
+    def step(
+        self,
+        position: FloatArray,
+        heading: FloatArray,
+        ref_pos: FloatArray,
+        ref_vel: FloatArray,
+        ref_acc: FloatArray,
+        dt: float,
+        velocity: FloatArray | None = None,
+        speed: FloatArray | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """:meth:`command` without the argument checks (the inner loop's fast path).
+
+        The caller guarantees float arrays of the documented shapes and a positive ``dt``.
+        """
+        if speed is not None:
+            self._xi = np.array(speed, dtype=float)
         # Singularity guard: push |xi| up to xi_min, keeping the sign (0 counts as forward).
-        low = np.abs(self._xi) < self.xi_min
-        if np.any(low):
-            self._xi[low] = np.where(self._xi[low] < 0.0, -self.xi_min, self.xi_min)
+        xi = self._xi
+        low = np.abs(xi) < self.xi_min
+        if low.any():
+            xi[low] = np.where(xi[low] < 0.0, -self.xi_min, self.xi_min)
             self._guard_count[low] += 1
-        xi = self._xi.copy()
-
-        c, s = np.cos(th), np.sin(th)
+        c, s = np.cos(heading), np.sin(heading)
         if velocity is None:
-            pdot = xi[:, None] * np.stack((c, s), axis=1)
+            vx, vy = xi * c, xi * s
         else:
-            pdot = finite_array("velocity", velocity, (n, 2))
-        u = ad + self.kp * (pd - p) + self.kd * (vd - pdot)
-        a = c * u[:, 0] + s * u[:, 1]
-        omega = (-s * u[:, 0] + c * u[:, 1]) / xi
-        self._xi = xi + a * step
+            vx, vy = velocity[:, 0], velocity[:, 1]
+        kp, kd = self.kp, self.kd
+        u1 = ref_acc[:, 0] + kp * (ref_pos[:, 0] - position[:, 0]) + kd * (ref_vel[:, 0] - vx)
+        u2 = ref_acc[:, 1] + kp * (ref_pos[:, 1] - position[:, 1]) + kd * (ref_vel[:, 1] - vy)
+        a = c * u1 + s * u2
+        omega = (c * u2 - s * u1) / xi
+        self._xi = xi + a * dt
         return self._xi.copy(), omega
 
     @staticmethod
@@ -233,14 +254,20 @@ class DFLTracker:
             raise ValueError(f"v must be a 1-D (N,) array, got shape {vv.shape}")
         ww = finite_array("omega", np.atleast_1d(np.asarray(omega, dtype=float)), vv.shape)
         finite_array("v", vv, vv.shape)
-        half = 0.5 * robot.axle_length
-        right = (vv + ww * half) / robot.wheel_radius
-        left = (vv - ww * half) / robot.wheel_radius
-        peak = np.maximum(np.abs(left), np.abs(right))
-        saturated = peak > robot.max_wheel_speed
-        scale = np.ones_like(peak)
-        scale[saturated] = robot.max_wheel_speed / peak[saturated]
-        return WheelCommand(left=left * scale, right=right * scale, saturated=saturated)
+        return wheel_command(vv, ww, robot)
+
+
+def wheel_command(v: FloatArray, omega: FloatArray, robot: RobotModel) -> WheelCommand:
+    """:meth:`DFLTracker.wheel_speeds` without the argument checks (finite (N,) arrays)."""
+    half = 0.5 * robot.axle_length
+    right = (v + omega * half) / robot.wheel_radius
+    left = (v - omega * half) / robot.wheel_radius
+    peak = np.maximum(np.abs(left), np.abs(right))
+    saturated = peak > robot.max_wheel_speed
+    if saturated.any():
+        scale = np.where(saturated, robot.max_wheel_speed / np.maximum(peak, 1e-300), 1.0)
+        left, right = left * scale, right * scale
+    return WheelCommand(left=left, right=right, saturated=saturated)
 
 
 def integrate_unicycle(pose: ArrayLike, v: ArrayLike, omega: ArrayLike, dt: float) -> FloatArray:

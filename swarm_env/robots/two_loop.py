@@ -1,19 +1,23 @@
 """The two-loop scheme of Section III: swarm model outside, DFL-tracked robots inside.
 
-Each window of length ``T_swarm``:
+Every window of length ``T_swarm`` (``window``, a whole number of control periods):
 
-1. the controlled swarm model is simulated over the window (control period
-   ``1 / control_hz``), giving every member's path: position, velocity and
-   acceleration at each control tick;
-2. each robot tracks its member's path with the DFL law at the same ticks, its
-   wheel commands held over ``physics_hz / control_hz`` physics steps;
-3. the model's members are re-initialised from the robots' positions and
-   velocities, and the next window starts.
+1. the controlled swarm model runs ahead of the robots over the window, one control
+   tick (``1 / control_hz``) at a time, each tick's force held (zero-order hold);
+   between ticks a member's planned path is the quintic Hermite interpolant of its
+   position, velocity and acceleration at the tick's ends (``SwarmSimulation.advance``
+   gives both accelerations);
+2. each robot tracks its member's planned path with the DFL law at the tracker rate
+   (``tracker_hz``, by default the physics rate), reading its own position, heading and
+   velocity from the engine at every tracker step;
+3. at the window's end the model's members are re-initialised from the robots'
+   positions and velocities, and the next window starts.
 
-The control rate defaults to 60 Hz (four 240 Hz physics steps per tick): the
-tracker's bandwidth (double pole at 4 rad/s) is far below it, and holding wheel
-commands over substeps is what keeps the Python API overhead of PyBullet below
-the physics cost (see the benchmark).
+The model does not see the robots inside a window, so the tracker's reference is a
+path the robots did not shape: its PD terms work, and the gains set how closely the
+robots follow.  :attr:`TickRecord.tracking_errors` is the distance between each robot
+and its member's planned path after every tracker step, measured before the
+re-initialisation (at a window's end the model then jumps onto the robots).
 """
 
 from __future__ import annotations
@@ -25,61 +29,80 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from swarm_env.core.simulation import StepRecord, SwarmSimulation
-from swarm_env.robots.tracking import DFLTracker
+from swarm_env.errors import InvalidValueError
+from swarm_env.robots.tracking import DFLTracker, wheel_command
+from swarm_env.validation import integer, positive_float
 
 if TYPE_CHECKING:  # the engine is loaded by whoever builds the RobotWorld, not here
     from swarm_env.robots.world import RobotState, RobotWorld
 
-__all__ = ["TwoLoopConfig", "TwoLoop", "TickRecord"]
+__all__ = ["TickRecord", "TwoLoop", "TwoLoopConfig", "hermite_basis"]
 
 
 @dataclass(frozen=True)
 class TwoLoopConfig:
-    """Rates and gains of the two-loop scheme.
+    """Rates, window and gains of the two-loop scheme.
 
     Parameters
     ----------
     physics_hz : int
         PyBullet rate (default 240 Hz).
     control_hz : int
-        Swarm-model and tracker rate; must divide ``physics_hz`` (default 60 Hz).
+        Swarm-model and sliding-controller rate; must divide ``physics_hz`` (default
+        60 Hz).
+    tracker_hz : int
+        DFL tracker rate: a multiple of ``control_hz`` that divides ``physics_hz``
+        (default 240 Hz, the physics rate: wheel commands are never held).
     window : float
-        T_swarm, s, the re-initialisation period; a multiple of the control
-        period. Default one control period (1/60 s): the model is re-initialised
-        from the robots at every tick. Longer windows let the model run open-loop
-        ahead of the robots; at 0.1 s one seed in five of ``wmr-circle`` loses the
-        swarm when a close pair's repulsion asks more acceleration than the wheels
-        give (README, "Choices").
+        T_swarm, s: the model runs ahead of the robots for this long before it is
+        re-initialised from them; a whole number (>= 1) of control periods.  The
+        default 0.1 s (six ticks) was chosen by measurement (``docs/robots.md``).
     kp, kd : float
-        DFL tracker gains (default 16 and 8: a critically damped double pole at 4 rad/s,
-        faster than the swarm loop's lambda = 2 rad/s, as Section III asks of the inner loop).
+        DFL gains, 1/s^2 and 1/s (> 0): the position error obeys
+        ``e'' + kd e' + kp e = 0`` (default 36 and 12: a critically damped double pole
+        at 6 rad/s, three times the swarm loop's lambda = 2 rad/s).
     xi_min : float
         Singularity guard of the tracker, m/s.
+
+    Raises
+    ------
+    InvalidValueError
+        For a rate that is not a positive integer or does not divide as required, a
+        window that is not a whole number of control periods, or a non-positive gain.
     """
 
     physics_hz: int = 240
     control_hz: int = 60
-    window: float = 1.0 / 60.0
-    kp: float = 16.0
-    kd: float = 8.0
+    tracker_hz: int = 240
+    window: float = 0.1
+    kp: float = 36.0
+    kd: float = 12.0
     xi_min: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("physics_hz", "control_hz"):
-            val = getattr(self, name)
-            if isinstance(val, bool) or not isinstance(val, int) or val < 1:
-                raise ValueError(f"{name} must be a positive integer (Hz), got {val!r}")
+        for name in ("physics_hz", "control_hz", "tracker_hz"):
+            integer(name, getattr(self, name), 1)
         if self.physics_hz % self.control_hz:
-            raise ValueError(
+            raise InvalidValueError(
                 f"control_hz={self.control_hz} must divide physics_hz={self.physics_hz} evenly; "
                 f"allowed: divisors of {self.physics_hz}"
             )
-        ticks = self.window * self.control_hz
-        if not (self.window > 0 and abs(ticks - round(ticks)) < 1e-9 and round(ticks) >= 1):
-            raise ValueError(
-                f"window={self.window} s must be a positive multiple of the control period "
-                f"1/{self.control_hz} s"
+        if self.tracker_hz % self.control_hz or self.physics_hz % self.tracker_hz:
+            raise InvalidValueError(
+                f"tracker_hz={self.tracker_hz} must be a multiple of control_hz="
+                f"{self.control_hz} that divides physics_hz={self.physics_hz}"
             )
+        window = positive_float("window", self.window)
+        ticks = window * self.control_hz
+        if abs(ticks - round(ticks)) > 1e-9 * max(1.0, ticks) or round(ticks) < 1:
+            raise InvalidValueError(
+                f"window={self.window} s must be a whole number of control periods "
+                f"1/{self.control_hz} s (e.g. {1 / self.control_hz:.4g}, "
+                f"{2 / self.control_hz:.4g}, {6 / self.control_hz:.4g} s)"
+            )
+        object.__setattr__(self, "window", window)
+        for name in ("kp", "kd", "xi_min"):
+            object.__setattr__(self, name, positive_float(name, getattr(self, name)))
 
     @property
     def substeps(self) -> int:
@@ -87,27 +110,94 @@ class TwoLoopConfig:
         return self.physics_hz // self.control_hz
 
     @property
+    def tracker_steps(self) -> int:
+        """Tracker steps per control tick."""
+        return self.tracker_hz // self.control_hz
+
+    @property
     def ticks_per_window(self) -> int:
         """Control ticks per window T_swarm."""
         return int(round(self.window * self.control_hz))
 
 
+def hermite_basis(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quintic Hermite basis at ``s`` in [0, 1] and its first two derivatives in ``s``.
+
+    Columns multiply ``(x0, h v0, h^2 a0, h^2 a1, h v1, x1)`` for a step of length ``h``.
+
+    Returns
+    -------
+    p, dp, ddp : (len(s), 6) arrays
+    """
+    s = np.asarray(s, dtype=float)[:, None]
+    s2, s3, s4, s5 = s**2, s**3, s**4, s**5
+    p = np.hstack([
+        1 - 10 * s3 + 15 * s4 - 6 * s5,
+        s - 6 * s3 + 8 * s4 - 3 * s5,
+        0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5,
+        0.5 * s3 - s4 + 0.5 * s5,
+        -4 * s3 + 7 * s4 - 3 * s5,
+        10 * s3 - 15 * s4 + 6 * s5,
+    ])  # fmt: skip
+    dp = np.hstack([
+        -30 * s2 + 60 * s3 - 30 * s4,
+        1 - 18 * s2 + 32 * s3 - 15 * s4,
+        s - 4.5 * s2 + 6 * s3 - 2.5 * s4,
+        1.5 * s2 - 4 * s3 + 2.5 * s4,
+        -12 * s2 + 28 * s3 - 15 * s4,
+        30 * s2 - 60 * s3 + 30 * s4,
+    ])  # fmt: skip
+    ddp = np.hstack([
+        -60 * s + 180 * s2 - 120 * s3,
+        -36 * s + 96 * s2 - 60 * s3,
+        1 - 9 * s + 18 * s2 - 10 * s3,
+        3 * s - 12 * s2 + 10 * s3,
+        -24 * s + 84 * s2 - 60 * s3,
+        60 * s - 180 * s2 + 120 * s3,
+    ])  # fmt: skip
+    return p, dp, ddp
+
+
 @dataclass(frozen=True)
 class TickRecord:
-    """One control tick of the two-loop scheme."""
+    """One control tick of the two-loop scheme.
+
+    Attributes
+    ----------
+    t : float, s
+        Time at the tick's start.
+    step : StepRecord
+        What the swarm layer computed for this tick (at the model's state).
+    member_position, member_next : (N, 2) arrays, m
+        The members' planned positions at the tick's start and end.
+    robots, robots_next : RobotState
+        The robots at the tick's start and end.
+    wheel_saturated : (N,) bool array
+        Robots whose wheel commands hit the speed limit at some tracker step.
+    tracking_errors : (S, N) array, m
+        Distance between each robot and its member's planned path after each of the
+        tick's ``S`` tracker steps (before any re-initialisation).
+    robot_positions : (S, N, 2) array, m
+        The robots' positions after each tracker step.
+    window_start : bool
+        Whether the model was re-initialised from the robots at this tick's start.
+    """
 
     t: float
-    step: StepRecord  # what the swarm layer computed for this tick
-    member_position: np.ndarray  # (N, 2) the tracked reference at the tick's start
-    member_next: np.ndarray  # (N, 2) the member positions the model reaches at the tick's end
-    robots: RobotState  # robot state at the start of the tick
-    robots_next: RobotState  # robot state at the end of the tick
-    wheel_saturated: np.ndarray  # (N,) bool
+    step: StepRecord
+    member_position: np.ndarray
+    member_next: np.ndarray
+    robots: RobotState
+    robots_next: RobotState
+    wheel_saturated: np.ndarray
+    tracking_errors: np.ndarray
+    robot_positions: np.ndarray
+    window_start: bool
 
     @property
     def tracking_error(self) -> np.ndarray:
-        """(N,) distance, m, between each robot and its member at the tick's end."""
-        return np.linalg.norm(self.robots_next.position - self.member_next, axis=1)
+        """(N,) distance, m, between each robot and its planned member at the tick's end."""
+        return self.tracking_errors[-1]
 
 
 class TwoLoop:
@@ -124,23 +214,31 @@ class TwoLoop:
 
     def __init__(self, sim: SwarmSimulation, world: RobotWorld, config: TwoLoopConfig) -> None:
         if sim.model.dim != 2:
-            raise ValueError(f"robots move in the plane: need dim=2, got dim={sim.model.dim}")
+            raise InvalidValueError(
+                f"robots move in the plane: need dim=2, got dim={sim.model.dim}"
+            )
         if world.num_robots != sim.model.num_members:
-            raise ValueError(
+            raise InvalidValueError(
                 f"one robot per member: {world.num_robots} robots for "
                 f"{sim.model.num_members} members"
             )
         if world.physics_hz != config.physics_hz:
-            raise ValueError(
+            raise InvalidValueError(
                 f"world.physics_hz={world.physics_hz} differs from config.physics_hz="
                 f"{config.physics_hz}"
             )
         if not math.isclose(sim.dt, 1.0 / config.control_hz, rel_tol=1e-12):
-            raise ValueError(f"sim.dt={sim.dt} must be 1/control_hz = {1.0 / config.control_hz}")
-        world.substeps(1.0 / config.control_hz)  # raises if not an integer multiple
+            raise InvalidValueError(
+                f"sim.dt={sim.dt} must be 1/control_hz = {1.0 / config.control_hz}"
+            )
         self.sim, self.world, self.config = sim, world, config
         self.tracker = DFLTracker(world.num_robots, config.kp, config.kd, config.xi_min)
-        self._path: list[tuple[StepRecord, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        steps = config.tracker_steps
+        p, dp, ddp = hermite_basis(np.arange(steps + 1) / steps)
+        self._basis = (p, dp / sim.dt, ddp / sim.dt**2)
+        self._h = 1.0 / config.tracker_hz
+        self._physics_per_track = config.physics_hz // config.tracker_hz
+        self._phase = 0  # ticks done in the current window
         self._robot_state: RobotState | None = None
 
     def reset(self, x: np.ndarray, v: np.ndarray, t: float = 0.0) -> RobotState:
@@ -151,8 +249,8 @@ class TwoLoop:
         # robots start rolling with their members: from rest they would trail by metres
         self.world.reset(x, headings, speeds=speeds)
         self.tracker.reset(speeds)
-        self._path = []
-        self._robot_state = self.world.state()
+        self._phase = 0
+        self._robot_state = self.world.measure()
         return self._robot_state
 
     @property
@@ -162,48 +260,70 @@ class TwoLoop:
             raise RuntimeError("call reset() first")
         return self._robot_state
 
-    def _plan_window(self, nu: np.ndarray | None) -> None:
-        """Step 1: simulate the swarm model over one window, store the member paths."""
-        sim = self.sim
-        for _ in range(self.config.ticks_per_window):
-            x, v = sim.x, sim.v
-            rec = sim.control(nu)
-            acc = sim.advance(rec.u, interaction=rec.evaluation.interaction)
-            self._path.append((rec, x, v, acc, sim.x))
+    @property
+    def window_starts(self) -> bool:
+        """Whether the next tick re-initialises the model from the robots."""
+        return self._phase == 0
+
+    def next_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(x, v)`` the next tick's control step acts on, (N, 2) arrays each.
+
+        The robots' positions and velocities when a window starts at the next tick,
+        else the model's own members (which run ahead of the robots within a window).
+        """
+        if self.window_starts:
+            st = self.robot_state
+            return st.position, st.velocity
+        return self.sim.x, self.sim.v
 
     def tick(self, nu: np.ndarray | None = None) -> TickRecord:
-        """Advance one control tick (planning a new window when the last one is used up).
+        """Advance one control tick: plan the members' path for it, track it, step physics.
 
         Parameters
         ----------
         nu : (4,) array, optional
-            Virtual input to hold for a window planned at this tick; ``None`` uses the
-            sliding controller. (A window is planned only when the previous one ends:
-            with ``window == 1 / control_hz`` every tick takes a fresh ``nu``.)
+            Virtual input for this tick; ``None`` uses the simulation's controller.
         """
-        if not self._path:
-            if self._robot_state is None:
-                raise RuntimeError("call reset() first")
-            # step 3 of the scheme: members re-initialised from the robots
-            st = self._robot_state
-            self.sim.reset(st.position, st.velocity, self.sim.t)
-            self._plan_window(nu)
-        rec, xr, vr, ar, x_next = self._path.pop(0)
         state = self.robot_state
-        c, s = np.cos(state.heading), np.sin(state.heading)
-        forward = state.velocity[:, 0] * c + state.velocity[:, 1] * s
-        v_cmd, omega = self.tracker.command(
-            state.position,
-            state.heading,
-            xr,
-            vr,
-            ar,
-            1.0 / self.config.control_hz,
-            velocity=state.velocity,
-            speed=forward,
+        sim = self.sim
+        start = self._phase == 0
+        if start:  # step 3 of the scheme (for the previous window): re-initialise
+            sim.reset(state.position, state.velocity, sim.t)
+        x0, v0 = sim.x, sim.v
+        rec = sim.control(nu)
+        a0 = sim.advance(rec.u, interaction=rec.evaluation.interaction)
+        h = sim.dt
+        knots = np.stack([x0, h * v0, h * h * a0, h * h * sim.end_acceleration, h * sim.v, sim.x])
+        knots = knots.reshape(6, -1)
+        shape = (-1,) + x0.shape
+        bp, bv, ba = self._basis
+        ref_p = (bp @ knots).reshape(shape)
+        ref_v = (bv @ knots).reshape(shape)
+        ref_a = (ba @ knots).reshape(shape)
+        steps = self.config.tracker_steps
+        errors = np.empty((steps, self.world.num_robots))
+        positions = np.empty((steps, self.world.num_robots, 2))
+        saturated = np.zeros(self.world.num_robots, dtype=bool)
+        current = state
+        robot = self.world.robot
+        for s in range(steps):
+            c, sn = np.cos(current.heading), np.sin(current.heading)
+            vel = current.velocity
+            forward = vel[:, 0] * c + vel[:, 1] * sn
+            v_cmd, omega = self.tracker.step(
+                current.position, current.heading, ref_p[s], ref_v[s], ref_a[s], self._h,
+                vel, forward,
+            )  # fmt: skip
+            wheels = wheel_command(v_cmd, omega, robot)
+            saturated |= wheels.saturated
+            self.world.drive(wheels.left, wheels.right)
+            self.world.step(self._physics_per_track)
+            current = self.world.measure()
+            positions[s] = current.position
+            d = current.position - ref_p[s + 1]
+            errors[s] = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+        self._robot_state = current
+        self._phase = (self._phase + 1) % self.config.ticks_per_window
+        return TickRecord(
+            rec.t, rec, x0, sim.x, state, current, saturated, errors, positions, start
         )
-        wheels = self.tracker.wheel_speeds(v_cmd, omega, self.world.robot)
-        self.world.set_wheel_speeds(wheels.left, wheels.right)
-        self.world.step(self.config.substeps)
-        self._robot_state = self.world.state()
-        return TickRecord(rec.t, rec, xr, x_next, state, self._robot_state, wheels.saturated)

@@ -3,19 +3,28 @@
 This is the only module of swarm_env that talks to PyBullet. Every world owns its own physics
 client (``p.DIRECT`` unless ``gui=True``) and passes ``physicsClientId`` on every call, so
 several worlds can live in one process without interfering.
+
+Copies and pickles of a world get their own physics client: the engine's full state is
+saved with ``saveBullet`` and restored into a freshly built world, which then steps
+exactly like the original (the engine runs with ``deterministicOverlappingPairs``, so
+the restored contact pairs are processed in the same order).
 """
 
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pybullet as p
 import pybullet_data
 from numpy.typing import ArrayLike, NDArray
 
+from swarm_env.errors import NotCopyableError
 from swarm_env.output.colors import TAB10
 from swarm_env.robots.model import LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT, RobotModel
 from swarm_env.validation import finite_array
@@ -124,10 +133,13 @@ class RobotWorld:
         self.physics_hz = int(physics_hz)
         self.dt = 1.0 / self.physics_hz
         self.rng = np.random.default_rng(seed)
+        self.gui = bool(gui)
         self._steps = 0
         self._colors = tuple(ROBOT_COLORS[i % len(ROBOT_COLORS)] for i in range(self.num_robots))
+        self._connect()
 
-        client = p.connect(p.GUI if gui else p.DIRECT)
+    def _connect(self) -> None:
+        client = p.connect(p.GUI if self.gui else p.DIRECT)
         if client < 0:
             raise RuntimeError("could not connect to a PyBullet physics server")
         self._client = client
@@ -141,6 +153,11 @@ class RobotWorld:
         cid = self._client
         p.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=cid)
         p.setTimeStep(self.dt, physicsClientId=cid)
+        # Contact pairs in a fixed order: a world restored from a saved state (a copy,
+        # an unpickled env) then steps bit for bit like the original.
+        p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=cid)
+        if self.gui:
+            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=cid)
         self._plane = p.loadURDF(
             str(Path(pybullet_data.getDataPath()) / "plane.urdf"), physicsClientId=cid
         )
@@ -332,19 +349,47 @@ class RobotWorld:
         ValueError
             On wrong shapes or non-finite values.
         """
-        cid = self._cid()
         limit = self.robot.max_wheel_speed
         wl = np.clip(finite_array("left", left, (self.num_robots,)), -limit, limit)
         wr = np.clip(finite_array("right", right, (self.num_robots,)), -limit, limit)
-        for i, body in enumerate(self._bodies):
-            p.setJointMotorControlArray(
-                body,
-                self._wheels,
-                p.VELOCITY_CONTROL,
-                targetVelocities=(float(wl[i]), float(wr[i])),
-                forces=self._wheel_force,
-                physicsClientId=cid,
+        self.drive(wl, wr)
+
+    def drive(self, left: NDArray[np.float64], right: NDArray[np.float64]) -> None:
+        """Set the wheel motor targets without checks (the inner loop's fast path).
+
+        Parameters
+        ----------
+        left, right : (N,) float arrays, rad/s
+            Finite and within ``max_wheel_speed`` (the caller guarantees it, e.g.
+            :meth:`~swarm_env.robots.tracking.DFLTracker.wheel_speeds`); one PyBullet
+            call per robot, both wheels at once.
+        """
+        cid = self._cid()
+        control = p.setJointMotorControlArray
+        wheels, forces, mode = self._wheels, self._wheel_force, p.VELOCITY_CONTROL
+        self._targets = (np.array(left, dtype=float), np.array(right, dtype=float))
+        for body, wl, wr in zip(self._bodies, left.tolist(), right.tolist(), strict=True):
+            control(
+                body, wheels, mode, targetVelocities=(wl, wr), forces=forces, physicsClientId=cid
             )
+
+    def measure(self) -> RobotState:
+        """Current planar state of all robots, read with the fewest calls (two per robot).
+
+        The same numbers as :meth:`state`, assembled with one array conversion.
+        """
+        cid = self._cid()
+        pose = p.getBasePositionAndOrientation
+        vel = p.getBaseVelocity
+        rows = []
+        for body in self._bodies:
+            xyz, q = pose(body, physicsClientId=cid)
+            lin, ang = vel(body, physicsClientId=cid)
+            rows.append(xyz + q + lin + ang)
+        a = np.array(rows)
+        qx, qy, qz, qw = a[:, 3], a[:, 4], a[:, 5], a[:, 6]
+        heading = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        return RobotState(a[:, 0:2], heading, a[:, 7:9], a[:, 12].copy())
 
     def step(self, n: int = 1) -> None:
         """Advance the simulation by ``n`` physics steps of ``1 / physics_hz`` seconds.
@@ -369,22 +414,7 @@ class RobotWorld:
         RobotState
             New arrays owned by the caller.
         """
-        cid = self._cid()
-        n = self.num_robots
-        pos = np.empty((n, 2))
-        quat = np.empty((n, 4))
-        vel = np.empty((n, 2))
-        yaw_rate = np.empty(n)
-        for i, body in enumerate(self._bodies):
-            xyz, q = p.getBasePositionAndOrientation(body, physicsClientId=cid)
-            lin, ang = p.getBaseVelocity(body, physicsClientId=cid)
-            pos[i] = xyz[:2]
-            quat[i] = q
-            vel[i] = lin[:2]
-            yaw_rate[i] = ang[2]
-        qx, qy, qz, qw = quat.T
-        heading = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        return RobotState(position=pos, heading=heading, velocity=vel, yaw_rate=yaw_rate)
+        return self.measure()
 
     # ------------------------------------------------------------------ rendering
     def camera_image(
@@ -437,6 +467,50 @@ class RobotWorld:
         )
         image = np.asarray(rgba, dtype=np.uint8).reshape(int(height), int(width), 4)
         return np.ascontiguousarray(image[:, :, :3])
+
+    # ------------------------------------------------------------------ copies
+    def __getstate__(self) -> dict[str, Any]:
+        """The world's parameters and the engine's full state (``saveBullet`` bytes).
+
+        Raises
+        ------
+        NotCopyableError
+            For a GUI world: a second window on the same scene cannot be opened.
+        """
+        if self.gui:
+            raise NotCopyableError(
+                "a RobotWorld with gui=True cannot be copied or pickled: PyBullet allows one "
+                "GUI window per process; copy a headless world (gui=False) instead"
+            )
+        state = {k: v for k, v in self.__dict__.items() if k not in ("_client", "_bodies")}
+        state["_bullet"] = None
+        if self._client is not None:
+            fd, path = tempfile.mkstemp(suffix=".bullet")
+            os.close(fd)
+            try:
+                p.saveBullet(path, physicsClientId=self._client)
+                state["_bullet"] = Path(path).read_bytes()
+            finally:
+                os.unlink(path)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """A new physics client with the saved engine state restored into it."""
+        bullet = state.pop("_bullet")
+        self.__dict__.update(state)
+        self._client = None
+        self._bodies = []
+        if bullet is None:
+            return  # the original was closed
+        self._connect()
+        fd, path = tempfile.mkstemp(suffix=".bullet")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(bullet)
+            p.restoreState(fileName=path, physicsClientId=self._client)
+        finally:
+            os.unlink(path)
+        self.drive(*state["_targets"])  # motor targets are not part of the saved state
 
     # ------------------------------------------------------------------ lifetime
     def close(self) -> None:

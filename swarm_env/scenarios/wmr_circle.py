@@ -4,9 +4,14 @@ Six members tracked by six differential-drive robots; the swarm center follows
 xbar_des = (5 cos t, 5 sin t) m; every member feels d_i = 2.0 sin(t) N along the
 x axis; the QP allocation (33) is bounded by |u| <= 25 N before
 ``switch_time`` = 5 s and by |u| <= 17 N after it. Targets T_des = 1.0 and
-J_des = 20.0 (the paper does not print its own): members then move about
-1.4 m/s relative to the bulk motion, about 2.6 m from the center, so the
-robots (0.4 m long) keep well apart.
+J_des = 30.0 (the paper does not print its own): members then move about
+1.4 m/s relative to the bulk motion, about 3.2 m from the center.
+
+By default the allocation also keeps every pair of members 0.6 m apart (twice the
+robots' 0.25 m footprint radius plus 0.1 m for the tracking error) with pairwise
+barriers, and every member's acceleration within 10 m/s^2 per axis, what the robots'
+tyres can follow (:class:`~swarm_env.core.safety.SafetyConfig`); ``safety=None`` is the
+paper's plain allocation.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import numpy as np
 from swarm_env.core.model import SwarmModel
 from swarm_env.core.params import ControllerGains, SwarmParams
 from swarm_env.core.references import Circle, Constant, Reference
+from swarm_env.core.safety import SafetyConfig
 from swarm_env.core.simulation import (
     BoundSchedule,
     SinusoidalDisturbance,
@@ -26,9 +32,16 @@ from swarm_env.core.simulation import (
     initial_state,
 )
 from swarm_env.core.sliding import SlidingController
+from swarm_env.errors import InvalidValueError
 from swarm_env.robots.two_loop import TwoLoop, TwoLoopConfig
 
-__all__ = ["WmrConfig", "build_two_loop"]
+__all__ = ["DEFAULT_SAFETY", "WmrConfig", "build_two_loop"]
+
+#: The default safety constraints of ``wmr-circle``: pairs kept 0.6 m apart (the robots'
+#: 0.5 m collision distance plus 0.1 m for the tracking error of both robots), the
+#: barrier's double root at 3 rad/s, and at most 10 m/s^2 of acceleration per axis.
+#: Chosen on seeds 1000-1019 (``docs/robots.md``).
+DEFAULT_SAFETY = SafetyConfig(distance=0.6, rate=3.0, acceleration=10.0)
 
 
 @dataclass(frozen=True)
@@ -54,6 +67,9 @@ class WmrConfig:
         +-25 N before 5 s, +-17 N after.
     loop : TwoLoopConfig
         Rates, window T_swarm and tracker gains.
+    safety : SafetyConfig or None
+        Barriers and acceleration limits of the allocation (default
+        :data:`DEFAULT_SAFETY`); None for the paper's plain allocation (33).
     params : SwarmParams
     gains : ControllerGains
     """
@@ -68,6 +84,7 @@ class WmrConfig:
     disturbance: SinusoidalDisturbance = field(default_factory=SinusoidalDisturbance)
     bounds: BoundSchedule = field(default_factory=lambda: BoundSchedule(25.0, 17.0, 5.0))
     loop: TwoLoopConfig = field(default_factory=TwoLoopConfig)
+    safety: SafetyConfig | None = DEFAULT_SAFETY
     params: SwarmParams = field(default_factory=SwarmParams)
     gains: ControllerGains = field(default_factory=ControllerGains)
 
@@ -97,9 +114,24 @@ class WmrConfig:
 
 
 def build_two_loop(config: WmrConfig, world=None) -> TwoLoop:
-    """The swarm simulation, robot world and tracker of ``config`` (world created if None)."""
+    """The swarm simulation, robot world and tracker of ``config`` (world created if None).
+
+    Raises
+    ------
+    InvalidValueError
+        If the safety distance does not exceed the robots' collision distance (twice
+        their footprint radius): the barrier would then allow collisions.
+    """
     from swarm_env.robots.world import RobotWorld
 
+    if world is None:
+        world = RobotWorld(config.num_members, physics_hz=config.loop.physics_hz)
+    if config.safety is not None and config.safety.distance <= 2 * world.robot.body_radius:
+        world.close()
+        raise InvalidValueError(
+            f"safety.distance={config.safety.distance} m must exceed the robots' collision "
+            f"distance 2 x {world.robot.body_radius} m (plus a margin for tracking errors)"
+        )
     model = SwarmModel(config.params)
     sim = SwarmSimulation(
         model,
@@ -109,7 +141,6 @@ def build_two_loop(config: WmrConfig, world=None) -> TwoLoop:
         dt=1.0 / config.loop.control_hz,
         allocation="qp",
         bounds=config.bounds,
+        safety=config.safety,
     )
-    if world is None:
-        world = RobotWorld(config.num_members, physics_hz=config.loop.physics_hz)
     return TwoLoop(sim, world, config.loop)

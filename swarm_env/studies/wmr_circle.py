@@ -1,22 +1,49 @@
-"""``energetic-swarm run wmr-circle``: the six-robot run with its metrics, plots and video."""
+"""``energetic-swarm run wmr-circle``: the six-robot run with its metrics, plots and video.
+
+Every output of the swarm (center, T, J) is measured on the robots, at each control
+tick's start; the swarm model's own outputs (which run ahead of the robots inside a
+window) are kept as ``model_temperature`` / ``model_potential``.  Tracking errors are
+the distance between each robot and its member's planned path after every tracker step;
+pair distances are taken at the same steps.
+"""
 
 from __future__ import annotations
 
+import math
 import time
+from collections import Counter
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from swarm_env.output.recording import Recorder, RunResult, swarm_metrics, write_json
 from swarm_env.scenarios.wmr_circle import WmrConfig, build_two_loop
+from swarm_env.validation import choice, integer
 
-__all__ = ["run_wmr_circle", "wmr_metrics"]
+__all__ = ["VIDEO_FORMATS", "run_wmr_circle", "wmr_metrics"]
+
+VIDEO_FORMATS = ("mp4", "gif")
+
+
+def _pair_min(positions: np.ndarray) -> np.ndarray:
+    """Smallest pair distance per leading index of (..., N, 2) positions."""
+    diff = positions[..., :, None, :] - positions[..., None, :, :]
+    d = np.sqrt(np.einsum("...ijk,...ijk->...ij", diff, diff))
+    n = positions.shape[-2]
+    d[..., np.arange(n), np.arange(n)] = np.inf
+    return d.min(axis=(-1, -2))
 
 
 def wmr_metrics(series: dict[str, np.ndarray], config: WmrConfig, body_radius: float) -> dict:
-    """Metrics of a ``wmr-circle`` series (see the README's table for each key)."""
+    """Metrics of a ``wmr-circle`` series (see ``docs/robots.md`` for each key).
+
+    "steady" is after the bound switch (5 s) for forces and allocation counts, the last
+    half of the run for the center and tracking errors and the last quarter for T and J
+    (:func:`~swarm_env.output.recording.swarm_metrics`).
+    """
     m = swarm_metrics(
         series,
         temperature_target=config.temperature_target,
@@ -25,15 +52,33 @@ def wmr_metrics(series: dict[str, np.ndarray], config: WmrConfig, body_radius: f
     if m.get("steps", 0) == 0:
         return m
     t = series["t"]
+    n = len(t)
     half = t >= t[-1] / 2
     steady = t >= config.bounds.switch_time
+    quarter = slice(min(n - 1, int(math.floor(n * 0.75))), None)
     robot_center_err = np.linalg.norm(series["robot_center"] - series["center_ref"], axis=1)
-    track = series["tracking_error"]  # (K, N): robot vs member at each tick's end
+    track = series["tracking_errors"]  # (K, S, N): robot vs planned member, every step
     dist = series["min_robot_distance"]
+    status = Counter(str(s) for s in series["status"])
+    transient = ~steady
     m.update(
         center_rmse_steady=float(np.sqrt(np.mean(robot_center_err[half] ** 2))),
+        max_abs_u_transient=float(np.max(series["max_abs_u"][transient]))
+        if transient.any()
+        else None,
         max_abs_u_steady=float(np.max(series["max_abs_u"][steady])) if steady.any() else None,
         allocation_infeasible_steps_steady=int(np.sum(~series["feasible"][steady])),
+        allocation_overridden_steps=int(status.get("overridden", 0)),
+        allocation_status_counts=dict(sorted(status.items())),
+        max_allocation_residual=float(np.max(series["residual"])),
+        max_inequality_violation=float(np.max(series["inequality_violation"])),
+        safety_steps=int(np.sum(series["safety_rows"] > 0)),
+        model_temperature_steady_error=float(
+            np.max(np.abs(series["model_temperature"][quarter] - config.temperature_target))
+        ),
+        model_potential_steady_error=float(
+            np.max(np.abs(series["model_potential"][quarter] - config.potential_target))
+        ),
         robot_tracking_rmse=float(np.sqrt(np.mean(track[half] ** 2))),
         robot_tracking_max=float(np.max(track[half])),
         min_robot_distance=float(np.min(dist)),
@@ -44,6 +89,53 @@ def wmr_metrics(series: dict[str, np.ndarray], config: WmrConfig, body_radius: f
     return m
 
 
+class _Frames:
+    """Video frames of a run: the camera preset, trails and overlay."""
+
+    def __init__(self, config: WmrConfig, loop, camera: str, width: int, height: int, fps: int):
+        self.config, self.loop, self.camera = config, loop, camera
+        self.width, self.height = width, height
+        self.trail: list[np.ndarray] = []
+        self.tails: list[np.ndarray] = []
+        self.tail_frames = int(1.5 * fps)  # each robot's last 1.5 s, in its colour
+        angles = np.linspace(0, 2 * np.pi, 121)
+        self.circle = np.array([config.reference.center(a)[0] for a in angles])[:, :2]
+        self.view_radius = config.radius + 4.5
+
+    def frame(self, tick, outputs: dict[str, float]) -> np.ndarray:
+        from swarm_env.output.render import camera_preset, render_frame
+
+        pos = tick.robots.position
+        center = outputs["center"]
+        self.trail.append(center)
+        self.tails = (self.tails + [pos])[-self.tail_frames :]
+        tails = np.array(self.tails)  # (F, N, 2)
+        colors = self.loop.world.robot_colors
+        cam = camera_preset(
+            self.camera,
+            center=center,
+            view_radius=self.view_radius,
+            width=self.width,
+            height=self.height,
+        )
+        ref = self.config.reference.center(tick.t)[0][:2]
+        cfg = self.config
+        return render_frame(
+            self.loop.world,
+            cam,
+            overlay={
+                "t": f"{tick.t:5.1f} s",
+                "T": f"{outputs['T']:5.2f} (target {cfg.temperature_target:g})",
+                "J": f"{outputs['J']:5.1f} (target {cfg.potential_target:g})",
+                "max|u|": f"{np.max(np.abs(tick.step.u)):4.1f} N",
+                "closest": f"{outputs['closest']:4.2f} m",
+            },
+            paths=[(self.circle, (150, 150, 150), 3), (np.array(self.trail), (0, 0, 0))]
+            + [(tails[:, i], colors[i], 3) for i in range(len(colors))],
+            markers=[(ref, (255, 255, 255)), (center, (0, 0, 0))],
+        )
+
+
 def run_wmr_circle(
     config: WmrConfig,
     out: str | Path | None = None,
@@ -51,7 +143,8 @@ def run_wmr_circle(
     video: str | None = "mp4",
     width: int = 480,
     height: int = 360,
-    fps: int = 20,
+    fps: int = 25,
+    camera: str = "follow",
     progress: bool = False,
 ) -> RunResult:
     """Run ``wmr-circle``; write metrics, series, plots and (optionally) the video.
@@ -64,81 +157,42 @@ def run_wmr_circle(
         Video resolution, pixels.
     fps : int
         Frames per simulated second (frames taken at the control tick closest
-        after each frame time).
+        after each frame time); at most the control rate.
+    camera : {"follow", "overview"}
+        Camera preset of the video (:data:`swarm_env.output.render.CAMERAS`).
     """
-    if video not in (None, "mp4", "gif"):
-        raise ValueError(f"video must be 'mp4', 'gif' or None, got {video!r}")
-    if not (isinstance(fps, int) and 1 <= fps <= config.loop.control_hz):
-        raise ValueError(f"fps must be an integer in [1, {config.loop.control_hz}], got {fps!r}")
+    from swarm_env.output.render import CAMERAS
+
+    if video is not None:
+        choice("video", video, VIDEO_FORMATS)
+    integer("fps", fps, 1, config.loop.control_hz)
+    choice("camera", camera, CAMERAS)
     rng = np.random.default_rng(config.seed)
     loop = build_two_loop(config)
+    model = loop.sim.model
     out_dir = Path(out) if out is not None else None
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
-    writer = None
-    video_path = None
+    writer = frames = video_path = None
     if video is not None and out_dir is not None:
-        from swarm_env.output.render import Camera
         from swarm_env.output.video import VideoWriter
 
         video_path = out_dir / f"wmr-circle.{video}"
         writer = VideoWriter(video_path, fps)
-        camera = Camera.framing((0.0, 0.0), config.radius + 4.5, width=width, height=height)
+        frames = _Frames(config, loop, camera, width, height, fps)
     rec = Recorder()
     error = None
-    wbar = loop.sim.model.params.center_weights
-    wbar = wbar / wbar.sum()
     ticks = int(round(config.duration * config.loop.control_hz))
-    frame_every = 1.0 / fps
     next_frame = 0.0
-    trail: list[np.ndarray] = []
-    robot_trail: list[np.ndarray] = []
-    trail_frames = int(1.5 * fps)  # each robot's last 1.5 s, in its colour
-    circle = np.array([config.reference.center(s)[0] for s in np.linspace(0, 2 * np.pi, 120)])
     wall0 = time.perf_counter()
     try:
         loop.reset(*config.initial_state(rng))
         for _ in tqdm(range(ticks), desc="wmr-circle", disable=not progress, leave=False):
             tick = loop.tick()
-            st = tick.robots
-            rec.add_step(tick.step, config.reference.center(tick.t)[0])
-            pos = st.position
-            diff = pos[:, None, :] - pos[None, :, :]
-            d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-            np.fill_diagonal(d, np.inf)
-            robot_center = wbar @ pos
-            rec.add(
-                robot_xy=pos,
-                member_xy=tick.member_position,
-                tracking_error=tick.tracking_error,
-                robot_center=robot_center,
-                min_robot_distance=float(d.min()),
-                wheel_saturated=tick.wheel_saturated,
-            )
+            outputs = _record(rec, tick, model, config)
             if writer is not None and tick.t + 1e-9 >= next_frame:
-                from swarm_env.output.render import render_frame
-
-                next_frame += frame_every
-                trail.append(robot_center)
-                robot_trail = (robot_trail + [pos])[-trail_frames:]
-                tails = np.array(robot_trail)  # (F, N, 2)
-                colors = loop.world.robot_colors
-                frame = render_frame(
-                    loop.world,
-                    camera,
-                    overlay={
-                        "t": f"{tick.t:5.1f} s",
-                        "T": f"{tick.step.evaluation.outputs.temperature:6.2f}",
-                        "J": f"{tick.step.evaluation.outputs.potential:6.2f}",
-                        "max|u|": f"{np.max(np.abs(tick.step.u)):5.1f} N",
-                        "grey": "desired center path",
-                        "black": "robots' center",
-                    },
-                    paths=[(circle[:, :2], (150, 150, 150), 3), (np.array(trail), (0, 0, 0))]
-                    + [(tails[:, i], colors[i], 3) for i in range(len(colors))],
-                    markers=[(robot_center, (0, 0, 0))],
-                )
-                writer.append(frame)
+                next_frame += 1.0 / fps
+                writer.append(frames.frame(tick, outputs))
     except Exception as exc:  # keep what finished, then report
         error = f"{type(exc).__name__}: {exc}"
     finally:
@@ -158,47 +212,98 @@ def run_wmr_circle(
         seed=config.seed,
         error=error,
         video=str(video_path) if video_path is not None else None,
-        config={
-            k: v
-            for k, v in asdict(config).items()
-            if k not in ("params", "gains", "disturbance", "bounds", "loop")
-        },
-        disturbance=asdict(config.disturbance),
-        bounds=asdict(config.bounds),
-        loop=asdict(config.loop),
-        params=config.params.to_dict(),
-        gains=asdict(config.gains),
+        camera=camera if video_path is not None else None,
+        config=_config_dict(config),
     )
     result = RunResult(metrics, series, error=error)
     if out_dir is not None:
-        from swarm_env.output.plots import plot_inputs, plot_outputs, plot_paths
-
-        write_json(out_dir / "metrics.json", metrics)
-        rec.save(out_dir / "series.npz")
-        result.files = {"metrics": str(out_dir / "metrics.json")}
-        if len(rec):
-            series_tj = dict(series)
-            series_tj["temperature_ref"] = np.full(len(rec), config.temperature_target)
-            series_tj["potential_ref"] = np.full(len(rec), config.potential_target)
-            result.files["outputs_plot"] = str(
-                plot_outputs(series_tj, out_dir / "outputs.png", title="wmr-circle: T and J")
-            )
-            result.files["inputs_plot"] = str(
-                plot_inputs(series, out_dir / "inputs.png", title="wmr-circle: member forces u")
-            )
-            # the last lap only: five overlaid laps hide the robot-member agreement
-            lap = series["t"] >= series["t"][-1] - 2 * np.pi / abs(config.angular_rate)
-            result.files["paths_plot"] = str(
-                plot_paths(
-                    series["robot_xy"][lap],
-                    series["member_xy"][lap],
-                    series["center_ref"][lap],
-                    out_dir / "paths.png",
-                    title="wmr-circle, last lap: robots vs swarm-model members",
-                )
-            )
-        if video_path is not None:
-            result.files["video"] = str(video_path)
+        _write_outputs(result, rec, config, out_dir, video_path)
     if error is not None:
         raise RuntimeError(f"wmr-circle run failed after {len(rec)} ticks: {error}")
     return result
+
+
+def _record(rec: Recorder, tick, model, config: WmrConfig) -> dict[str, Any]:
+    """One row of the series: the robots' outputs at the tick's start and the tick's data.
+
+    Returns the robots' center, T, J and closest pair distance (for the video overlay).
+    """
+    step = tick.step
+    robots = tick.robots
+    out = model.outputs(robots.position, robots.velocity)
+    model_out = step.evaluation.outputs
+    pos = np.concatenate([robots.position[None], tick.robot_positions])
+    closest = float(_pair_min(pos).min())
+    rec.add(
+        t=step.t,
+        temperature=out.temperature,
+        potential=out.potential,
+        robot_center=out.center,
+        center_ref=config.reference.center(step.t)[0],
+        center_error=float(np.linalg.norm(step.control.center_error)),
+        model_temperature=model_out.temperature,
+        model_potential=model_out.potential,
+        u=step.u,
+        max_abs_u=float(np.max(np.abs(step.u))),
+        nu=step.control.nu,
+        sliding=step.control.sliding,
+        in_layer=step.control.in_layer,
+        feasible=step.allocation.feasible,
+        status=step.allocation.status,
+        residual=step.allocation.residual,
+        inequality_violation=step.allocation.inequality_violation,
+        safety_rows=step.safety_rows,
+        bound=math.nan if step.bound is None else step.bound,
+        robot_xy=robots.position,
+        member_xy=tick.member_position,
+        tracking_errors=tick.tracking_errors,
+        min_robot_distance=closest,
+        wheel_saturated=tick.wheel_saturated,
+        window_start=tick.window_start,
+    )
+    return {"center": out.center, "T": out.temperature, "J": out.potential, "closest": closest}
+
+
+def _config_dict(config: WmrConfig) -> dict[str, Any]:
+    nested = ("params", "gains", "disturbance", "bounds", "loop", "safety")
+    return {
+        **{k: v for k, v in asdict(config).items() if k not in nested},
+        "disturbance": asdict(config.disturbance),
+        "bounds": asdict(config.bounds),
+        "loop": asdict(config.loop),
+        "safety": None if config.safety is None else asdict(config.safety),
+        "params": config.params.to_dict(),
+        "gains": asdict(config.gains),
+    }
+
+
+def _write_outputs(result: RunResult, rec: Recorder, config: WmrConfig, out_dir: Path, video):
+    from swarm_env.output.plots import plot_inputs, plot_outputs, plot_paths
+
+    series = result.series
+    write_json(out_dir / "metrics.json", result.metrics)
+    rec.save(out_dir / "series.npz")
+    result.files = {"metrics": str(out_dir / "metrics.json")}
+    if len(rec):
+        series_tj = dict(series)
+        series_tj["temperature_ref"] = np.full(len(rec), config.temperature_target)
+        series_tj["potential_ref"] = np.full(len(rec), config.potential_target)
+        result.files["outputs_plot"] = str(
+            plot_outputs(series_tj, out_dir / "outputs.png", title="wmr-circle: T and J (robots)")
+        )
+        result.files["inputs_plot"] = str(
+            plot_inputs(series, out_dir / "inputs.png", title="wmr-circle: member forces u")
+        )
+        # the last lap only: five overlaid laps hide the robot-member agreement
+        lap = series["t"] >= series["t"][-1] - 2 * np.pi / abs(config.angular_rate)
+        result.files["paths_plot"] = str(
+            plot_paths(
+                series["robot_xy"][lap],
+                series["member_xy"][lap],
+                series["center_ref"][lap],
+                out_dir / "paths.png",
+                title="wmr-circle, last lap: robots vs swarm-model members",
+            )
+        )
+    if video is not None:
+        result.files["video"] = str(video)

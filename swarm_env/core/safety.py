@@ -1,0 +1,197 @@
+"""Safety constraints of the allocation: pairwise barriers and acceleration limits.
+
+The paper's allocation (33) bounds the forces; nothing in it keeps members apart (the
+repulsion ``A / r`` alone does not) or keeps the members' paths within what a robot
+can follow.  :class:`SafetyConfig` adds both to the same QP, as constraints that are
+linear in the forces ``u``.
+
+**Pairwise barrier (second-order control barrier function).**  For members ``i, j``
+with ``dx = x_i - x_j``, ``dv = v_i - v_j`` and the barrier ``b = |dx|^2 - D^2``,
+
+    b' = 2 dx . dv,    b'' = 2 |dv|^2 + 2 dx . (a_i - a_j),
+    a_i = a0_i + g_i u_i,   a0_i = g_i u_in_i - (b_i / m_i) v_i + d_i / m_i
+
+(``a0`` is the acceleration without control).  Requiring ``b'' + 2 alpha b' + alpha^2 b
+>= 0`` makes ``b`` obey a critically damped second-order inequality with the double
+root ``-alpha``, so ``b >= 0`` (``|dx| >= D``) holds for all time once it holds with
+``b' >= 0`` or, more generally, while ``b' + alpha b >= 0`` (Nguyen & Sreenath's
+exponential CBF; Xiao & Belta's high-order CBF).  Divided by ``2 |dx|`` it is one row of
+``G u <= h``:
+
+    -n . (g_i u_i - g_j u_j) <= ( |dv|^2 + dx . (a0_i - a0_j) + 2 alpha dx . dv
+                                  + alpha^2 (|dx|^2 - D^2) / 2 ) / |dx|,
+
+``n = dx / |dx|``: only the two members' forces along the line between them enter.
+A row that no force within the bounds can violate is dropped (exactly: its largest
+value over the box is below ``h``), so far pairs cost nothing.
+
+**Acceleration limit.**  ``|a_i,k| = |a0_i,k + g_i u_i,k| <= a_max`` on every axis,
+i.e. tighter bounds on ``u`` shifted by the free acceleration.  The repulsion grows
+without bound as members close in; the limit keeps the planned paths within what the
+robots' tyres and motors can follow (``docs/robots.md`` measures why it matters).
+
+The constraints are built here, from positions, velocities and parameters; the
+allocation (:mod:`swarm_env.allocation`) sees only bounds and rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_env.validation import positive_float
+
+__all__ = ["SafetyConfig", "acceleration_bounds", "barrier_rows", "free_acceleration"]
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Constraints the safe allocation adds to the bounded QP (33).
+
+    Parameters
+    ----------
+    distance : float
+        ``D``, m: the barrier keeps every pair of members at least this far apart.
+        For robots: twice the footprint radius plus a margin for the tracking error.
+    rate : float
+        ``alpha``, 1/s: the barrier's double root.  Larger lets pairs approach faster
+        before the constraint acts, and asks harder braking when it does.
+    acceleration : float or None
+        Limit, m/s^2, on every axis of every member's total acceleration (repulsion,
+        damping, disturbance and control); None for no limit.
+
+    Raises
+    ------
+    InvalidValueError
+        If a value is not a positive finite number.
+    """
+
+    distance: float = 0.6
+    rate: float = 3.0
+    acceleration: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "distance", positive_float("distance", self.distance))
+        object.__setattr__(self, "rate", positive_float("rate", self.rate))
+        if self.acceleration is not None:
+            limit = positive_float("acceleration", self.acceleration)
+            object.__setattr__(self, "acceleration", limit)
+
+
+def free_acceleration(
+    gain: np.ndarray,
+    damping_rate: np.ndarray,
+    mass: np.ndarray,
+    v: np.ndarray,
+    interaction: np.ndarray,
+    disturbance: np.ndarray | None,
+) -> np.ndarray:
+    """Member accelerations without control, ``g u_in - (b / m) v + d / m``, (M, n), m/s^2.
+
+    Parameters
+    ----------
+    gain, damping_rate, mass : (M,) arrays
+        ``h / m`` (1/kg), ``b / m`` (1/s) and ``m`` (kg).
+    v : (M, n) array, m/s
+    interaction : (M, n) array, N
+        ``u_in`` at the current positions.
+    disturbance : (M, n) array or None, N
+    """
+    acc = gain[:, None] * interaction - damping_rate[:, None] * v
+    if disturbance is not None:
+        acc = acc + disturbance / mass[:, None]
+    return acc
+
+
+def acceleration_bounds(
+    a_free: np.ndarray, gain: np.ndarray, limit: float, lo: np.ndarray, hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Force bounds tightened so that ``|a_free + g u| <= limit`` on every axis.
+
+    Where even the full force bound cannot bring an axis within the limit, the force is
+    pinned at that bound (the most it can do toward the limit).
+
+    Parameters
+    ----------
+    a_free : (M, n) array, m/s^2
+    gain : (M,) array, 1/kg
+    limit : float, m/s^2
+    lo, hi : (M n,) arrays, N
+        Force bounds (member-major, like ``u``).
+
+    Returns
+    -------
+    lo, hi : (M n,) arrays, N, with ``lo <= hi``.
+    """
+    g = np.repeat(gain, a_free.shape[1])
+    af = a_free.reshape(-1)
+    want_lo = (-limit - af) / g
+    want_hi = (limit - af) / g
+    new_lo = np.maximum(lo, want_lo)
+    new_hi = np.minimum(hi, want_hi)
+    bad = new_lo > new_hi
+    if bad.any():
+        pin = np.where(want_lo > hi, hi, lo)  # too fast upward: push down fully, and back
+        new_lo = np.where(bad, pin, new_lo)
+        new_hi = np.where(bad, pin, new_hi)
+    return new_lo, new_hi
+
+
+def barrier_rows(
+    x: np.ndarray,
+    v: np.ndarray,
+    a_free: np.ndarray,
+    gain: np.ndarray,
+    config: SafetyConfig,
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Rows ``G u <= h`` of the pairwise barriers that the box ``[lo, hi]`` can violate.
+
+    Parameters
+    ----------
+    x, v : (M, n) arrays, m and m/s
+    a_free : (M, n) array, m/s^2
+        Accelerations without control (:func:`free_acceleration`).
+    gain : (M,) array, 1/kg
+    config : SafetyConfig
+    lo, hi : (M n,) arrays, N
+        Force bounds (``+-inf`` allowed).
+
+    Returns
+    -------
+    (G, h, pairs) or None
+        ``G`` (r, M n), ``h`` (r,) in m/s^2 and ``pairs`` (r, 2) member indices; None
+        when no pair can be brought to violate its barrier.
+    """
+    m, n = x.shape
+    i, j = np.triu_indices(m, 1)
+    dx = x[i] - x[j]
+    dv = v[i] - v[j]
+    r2 = np.einsum("pk,pk->p", dx, dx)
+    r = np.sqrt(r2)
+    nrm = dx / r[:, None]
+    alpha = config.rate
+    rhs = (
+        np.einsum("pk,pk->p", dv, dv)
+        + np.einsum("pk,pk->p", dx, a_free[i] - a_free[j])
+        + 2.0 * alpha * np.einsum("pk,pk->p", dx, dv)
+        + 0.5 * alpha**2 * (r2 - config.distance**2)
+    ) / r
+    ci = -gain[i][:, None] * nrm  # coefficients on u_i (n of them) and u_j
+    cj = gain[j][:, None] * nrm
+    lo2 = lo.reshape(m, n)
+    hi2 = hi.reshape(m, n)
+    with np.errstate(invalid="ignore"):  # 0 * inf for a zero coefficient: no reach
+        reach = np.nan_to_num(np.maximum(ci * lo2[i], ci * hi2[i]), nan=0.0).sum(axis=1)
+        reach += np.nan_to_num(np.maximum(cj * lo2[j], cj * hi2[j]), nan=0.0).sum(axis=1)
+    keep = np.flatnonzero(reach > rhs)
+    if keep.size == 0:
+        return None
+    G = np.zeros((keep.size, m * n))
+    rows = np.arange(keep.size)[:, None]
+    cols = np.arange(n)[None, :]
+    G[rows, n * i[keep][:, None] + cols] = ci[keep]
+    G[rows, n * j[keep][:, None] + cols] = cj[keep]
+    return G, rhs[keep], np.stack([i[keep], j[keep]], axis=1)
