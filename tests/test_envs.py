@@ -124,7 +124,7 @@ def test_spaces_observations_and_reward_terms(env_id):
         base = env.unwrapped
         n, m = base.dim, base.num_members
         assert env.action_space.shape == (n + 2,) and env.action_space.dtype == np.float32
-        assert env.observation_space.shape == (3 * n + 9 + 2 * m * n,)
+        assert env.observation_space.shape == (4 * n + 13 + 2 * m * n,)
         assert len(base.observation_names) == env.observation_space.shape[0]
         obs, info = env.reset(seed=1)
         assert obs in env.observation_space
@@ -298,15 +298,111 @@ def test_expert_policy_interface_and_errors():
     obs, _ = env.reset(seed=0)
     action, state = expert.predict(obs, state="s", episode_start=np.array([True]))
     assert state == "s" and np.array_equal(action, np.zeros(4, dtype=np.float32))
-    with pytest.raises(ValueError, match="batched"):
-        expert.predict(obs[None, :])
+    batch, _ = expert.predict(np.stack([obs, obs, obs]))
+    assert batch.shape == (3, 4) and batch.dtype == np.float32
+    with pytest.raises(ValueError, match=r"shape \(45,\) or \(batch, 45\)"):
+        expert.predict(obs[:-1])
     env.close()
-    vec = gymnasium.vector.SyncVectorEnv([lambda: gymnasium.make(POINT)])
-    with pytest.raises(TypeError, match="num_envs"):
-        ExpertPolicy(vec)
-    vec.close()
     with pytest.raises(TypeError, match="EnergeticSwarm"):
         ExpertPolicy(gymnasium.make("CartPole-v1"))
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_observation_is_sufficient_for_the_expert(env_id):
+    """The expert computed from the observation equals the env's own controller.
+
+    Virtual mode, 240 steps from two initial states (one with changed targets): every
+    action equals clip(nu / scale) of the privileged controller to float32 rounding, and
+    nu itself to 1e-5 (relative or absolute), until the episode ends.
+    """
+    env = make(env_id, action_mode="virtual")
+    expert = ExpertPolicy(env)
+    base = env.unwrapped
+    try:
+        changed = {"temperature_target": 1.5, "potential_target": 25.0}
+        for seed, options in ((0, None), (3, changed)):
+            obs, _ = env.reset(seed=seed, options=options)
+            assert obs[base.layout.targets].tolist() == pytest.approx(
+                [1.0, 1.0] if options is None else [1.5, 25.0 / 30.0]
+            )
+            for _ in range(240):
+                nu = base.expert_nu()
+                np.testing.assert_allclose(expert.nu(obs), nu, rtol=1e-5, atol=1e-5)
+                action, _ = expert.predict(obs)
+                ref = np.clip(nu / base.action_scale, -1.0, 1.0)
+                np.testing.assert_allclose(action, ref, rtol=0, atol=1e-6)
+                obs, _, terminated, _, _ = env.step(action)
+                if terminated:  # a close pass of the robots; the agreement held until here
+                    break
+    finally:
+        env.close()
+
+
+def test_observation_is_not_clipped():
+    """A fast member observes its true (large) relative velocity; nothing is clipped at 10."""
+    env = make(POINT)
+    base = env.unwrapped
+    x, v = WmrConfig().initial_state(np.random.default_rng(0))
+    v[2] = (30.0, 0.0)
+    obs, _ = env.reset(seed=0, options={"x": x, "v": v})
+    rel = obs[base.layout.velocities].reshape(6, 2) * base.speed_scale
+    np.testing.assert_allclose(rel, v - v.mean(axis=0), rtol=1e-6, atol=1e-5)
+    assert np.abs(obs).max() > 15.0  # the layout before this one clipped every entry at 10
+    env.close()
+
+
+@pytest.mark.slow
+def test_expert_on_vector_envs_and_sb3_evaluate_policy():
+    """Single env, Sync/Async/batched Gymnasium vector envs, DummyVecEnv and SubprocVecEnv
+    give the expert the same episodes: equal returns over 120 steps from the same seeds
+    (SB3's evaluate_policy on the SB3 ones; virtual mode, where its actions matter)."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    kw = {"action_mode": "virtual", "max_episode_steps": 120}
+    alone = []
+    for seed in (5, 6):
+        env = make(POINT, **kw)
+        expert = ExpertPolicy(env)
+        obs, _ = env.reset(seed=seed)
+        total = 0.0
+        for _ in range(120):
+            obs, r, _, _, _ = env.step(expert.predict(obs)[0])
+            total += r
+        alone.append(total)
+        env.close()
+    for mode in ("sync", "async", "vector_entry_point"):
+        vec = gymnasium.make_vec(
+            f"swarm_env:{POINT}", num_envs=2, vectorization_mode=mode, **kw
+        )
+        expert = ExpertPolicy(vec)
+        obs, _ = vec.reset(seed=5)
+        total = np.zeros(2)
+        for _ in range(120):
+            obs, r, _, _, _ = vec.step(expert.predict(obs)[0])
+            total += r
+        vec.close()
+        np.testing.assert_allclose(total, alone, rtol=1e-9, err_msg=mode)
+    for cls in (DummyVecEnv, SubprocVecEnv):
+        venv = make_vec_env(f"swarm_env:{POINT}", n_envs=2, seed=5, vec_env_cls=cls, env_kwargs={
+            "action_mode": "virtual", "max_episode_steps": 120})  # fmt: skip
+        returns, lengths = evaluate_policy(
+            ExpertPolicy(venv), venv, n_eval_episodes=2, return_episode_rewards=True
+        )
+        venv.close()
+        assert lengths == [120, 120]
+        np.testing.assert_allclose(returns, alone, rtol=1e-6)  # SB3 sums float32 rewards
+
+
+def test_expert_refuses_normalised_observations():
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([lambda: make(POINT)]))
+    with pytest.raises(TypeError, match="VecNormalize"):
+        ExpertPolicy(venv)
+    assert ExpertPolicy(venv.venv).layout.size == 45
+    venv.close()
 
 
 def test_truncated_after_1800_steps():

@@ -4,7 +4,9 @@
 ``EnergeticSwarm-v0``           :class:`~swarm_env.envs.robot_env.EnergeticSwarmEnv`:
                                 the ``wmr-circle`` task on six PyBullet robots
 ``EnergeticSwarmPointMass-v0``  :class:`~swarm_env.envs.point_mass.EnergeticSwarmPointMassEnv`:
-                                the swarm model alone (circle or regulation task)
+                                the swarm model alone (circle or regulation task);
+                                ``gymnasium.make_vec`` gives the batched
+                                :class:`~swarm_env.envs.vector.PointMassVectorEnv`
 =============================== ===============================================
 
 Both are registered (string entry points, ``max_episode_steps=1800`` = 30 s) when
@@ -24,6 +26,7 @@ __all__ = [
     "POINT_MASS_ENV_ID",
     "EnergeticSwarmEnv",
     "EnergeticSwarmPointMassEnv",
+    "PointMassVectorEnv",
     "register_envs",
 ]
 
@@ -31,6 +34,10 @@ ROBOT_ENV_ID = "EnergeticSwarm-v0"
 POINT_MASS_ENV_ID = "EnergeticSwarmPointMass-v0"
 #: 30 s at 60 Hz (``core.MAX_EPISODE_STEPS``; kept here so registering imports nothing heavy).
 MAX_EPISODE_STEPS = 1800
+#: Batched envs registered as the ids' ``vector_entry_point`` (``gymnasium.make_vec``).
+_VECTOR_ENTRY_POINTS = {
+    POINT_MASS_ENV_ID: "swarm_env.envs.vector:PointMassVectorEnv",
+}
 _ENTRY_POINTS = {
     ROBOT_ENV_ID: "swarm_env.envs.robot_env:EnergeticSwarmEnv",
     POINT_MASS_ENV_ID: "swarm_env.envs.point_mass:EnergeticSwarmPointMassEnv",
@@ -42,7 +49,10 @@ def register_envs() -> None:
     for env_id, entry_point in _ENTRY_POINTS.items():
         if env_id not in gymnasium.registry:  # re-registering warns
             gymnasium.register(
-                id=env_id, entry_point=entry_point, max_episode_steps=MAX_EPISODE_STEPS
+                id=env_id,
+                entry_point=entry_point,
+                vector_entry_point=_VECTOR_ENTRY_POINTS.get(env_id),
+                max_episode_steps=MAX_EPISODE_STEPS,
             )
 
 
@@ -52,6 +62,10 @@ def __getattr__(name: str) -> Any:
         from swarm_env.envs.robot_env import EnergeticSwarmEnv
 
         return EnergeticSwarmEnv
+    if name == "PointMassVectorEnv":
+        from swarm_env.envs.vector import PointMassVectorEnv
+
+        return PointMassVectorEnv
     if name == "EnergeticSwarmPointMassEnv":
         from swarm_env.envs.point_mass import EnergeticSwarmPointMassEnv
 

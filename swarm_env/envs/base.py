@@ -23,13 +23,14 @@ from swarm_env.allocation import min_feasible_bound
 from swarm_env.core.model import CoincidentMembersError, SwarmEvaluation
 from swarm_env.core.references import Reference, ReferenceSample
 from swarm_env.envs.adapters import ActionController, CachingReference, CachingSwarmModel
+from swarm_env.envs.expert import ExpertSpec
+from swarm_env.envs.observation import OBS_BOUND, ObservationLayout
 from swarm_env.envs.spec import (
     ACTION_MODES,
     BOUND_REF,
     CONTROL_HZ,
     DEFAULT_REWARD_WEIGHTS,
     EPISODE_SECONDS,
-    OBS_CLIP,
     RENDER_MODES,
     PlantStep,
     TaskSpec,
@@ -113,27 +114,15 @@ class SwarmEnvBase(gym.Env):
         self.residual_scale = self.residual_fraction * self.action_scale
         # Fixed observation scales (from the task's default targets, so they do not
         # change between episodes when a reset option changes the targets).
-        p = task.params
-        self.length_scale = math.sqrt(
-            2.0 * task.potential_target / float(p.potential_weights.sum())
-        )
-        self.speed_scale = math.sqrt(
-            2.0 * m * task.temperature_target / float(p.energy_weights.sum())
-        )
+        self.layout = ObservationLayout.for_task(task)
+        self.length_scale = self.layout.length_scale
+        self.speed_scale = self.layout.speed_scale
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n + 2,), dtype=np.float32)
-        self.observation_names = self._observation_names()
-        size = len(self.observation_names)
-        self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, shape=(size,), dtype=np.float32)
-        # raw observation * _obs_gain = scaled observation (one multiply per step)
-        gain = np.ones(size)
-        sc = self.action_scale
-        t_des, j_des = task.temperature_target, task.potential_target
-        gain[2 * n] = 1.0 / t_des
-        gain[2 * n + 1 : 2 * n + 3] = 1.0 / j_des
-        gain[2 * n + 3 : 3 * n + 5] = 1.0 / sc
-        gain[3 * n + 9 : 3 * n + 9 + m * n] = 1.0 / self.length_scale
-        gain[3 * n + 9 + m * n :] = 1.0 / self.speed_scale
-        self._obs_gain = gain
+        self.observation_names = self.layout.names()
+        # finite bounds far outside operation (Gymnasium warns about infinite ones)
+        self.observation_space = spaces.Box(
+            -OBS_BOUND, OBS_BOUND, shape=(self.layout.size,), dtype=np.float32
+        )
         self._command_scale = (
             self.action_scale if self.action_mode == "virtual" else self.residual_scale
         )
@@ -190,29 +179,17 @@ class SwarmEnvBase(gym.Env):
             weights[key] = positive_float(f"reward_weights[{key!r}]", val, allow_zero=True)
         return weights
 
-    def _observation_names(self) -> list[str]:
-        n, m = self.dim, self.num_members
-        axes = [f"x{k}" for k in range(n)]
-        names = [f"center_error_{a}" for a in axes]
-        names += [f"center_error_rate_{a}" for a in axes]
-        names += ["temperature_error", "potential_error", "potential_rate_error"]
-        names += [f"ref_center_accel_{a}" for a in axes]
-        names += ["ref_temperature_rate", "ref_potential_accel"]
-        names += ["phase_cos", "phase_sin", "episode_time", "bound_inverse"]
-        names += [f"member{i}_rel_position_{a}" for i in range(m) for a in axes]
-        names += [f"member{i}_rel_velocity_{a}" for i in range(m) for a in axes]
-        return names
-
     def _bound_at(self, t: float) -> float | None:
         return None if self.task.bounds is None else self.task.bounds(t)
 
     def _observe(self) -> np.ndarray:
-        """Observation at the current state (see the class docstrings for the layout)."""
+        """Observation at the current state (layout: :mod:`swarm_env.envs.observation`)."""
         ev, ref = self._ev, self._ref
         assert ev is not None and ref is not None
         out = ev.outputs
-        n, mn = self.dim, self.num_members * self.dim
-        obs = np.empty(self._obs_gain.shape[0])  # raw values, scaled by _obs_gain below
+        lay = self.layout
+        n = self.dim
+        obs = np.empty(lay.size)  # raw values, scaled by the layout's gain
         obs[:n] = self._e
         obs[n : 2 * n] = out.center_velocity - ref.center_rate
         obs[2 * n] = out.temperature - ref.temperature
@@ -221,21 +198,16 @@ class SwarmEnvBase(gym.Env):
         obs[2 * n + 3 : 3 * n + 3] = ref.center_accel
         obs[3 * n + 3] = ref.temperature_rate
         obs[3 * n + 4] = ref.potential_accel
+        obs[lay.drift] = ev.drift
+        obs[lay.targets] = self._targets
         phase = self.task.phase_rate * self._t
-        obs[3 * n + 5] = math.cos(phase)
-        obs[3 * n + 6] = math.sin(phase)
-        obs[3 * n + 7] = self._t / EPISODE_SECONDS
+        obs[lay.phase] = (math.cos(phase), math.sin(phase))
+        obs[lay.time] = self._t / EPISODE_SECONDS
         bound = self._bound_at(self._t)
-        obs[3 * n + 8] = 0.0 if bound is None else BOUND_REF / bound
-        k = 3 * n + 9
-        np.subtract(self._x, out.center, out=obs[k : k + mn].reshape(self._x.shape))
-        np.subtract(self._v, out.center_velocity, out=obs[k + mn :].reshape(self._v.shape))
-        obs *= self._obs_gain
-        if not np.isfinite(obs).all():
-            # a state the env is about to terminate on must still observe finitely
-            np.nan_to_num(obs, copy=False, nan=0.0, posinf=OBS_CLIP, neginf=-OBS_CLIP)
-        np.maximum(obs, -OBS_CLIP, out=obs)
-        return np.minimum(obs, OBS_CLIP, out=np.empty(obs.shape, np.float32))
+        obs[lay.bound] = 0.0 if bound is None else BOUND_REF / bound
+        np.subtract(self._x, out.center, out=obs[lay.positions].reshape(self._x.shape))
+        np.subtract(self._v, out.center_velocity, out=obs[lay.velocities].reshape(self._v.shape))
+        return lay.finish(obs)
 
     def _sync_state(self) -> bool:
         """Read the plant state, evaluate the model there and sample the reference.
@@ -270,9 +242,16 @@ class SwarmEnvBase(gym.Env):
             "bound": math.inf if bound is None else float(bound),
         }
 
+    @property
+    def expert_spec(self) -> ExpertSpec:
+        """Observation layout, controller gains and action mode, for :class:`ExpertPolicy`."""
+        return ExpertSpec(self.layout, self.task.gains, self.action_mode)
+
     # ------------------------------------------------------------------ privileged API
     def expert_nu(self) -> np.ndarray:
-        """The sliding controller's ``nu`` at the current state (privileged; see ExpertPolicy).
+        """The sliding controller's ``nu`` at the current state, from the env's own state.
+
+        :class:`ExpertPolicy` computes the same from the observation (to float32 rounding).
 
         Returns
         -------

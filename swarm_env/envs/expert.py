@@ -1,68 +1,140 @@
-"""The scenario's sliding controller as a policy with stable-baselines3's ``predict`` interface."""
+"""The scenario's sliding controller as an observation-based policy (SB3's ``predict``)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-__all__ = ["ExpertPolicy"]
+from swarm_env.core.params import ControllerGains
+from swarm_env.envs.observation import ObservationLayout, sliding_nu
+from swarm_env.envs.spec import ACTION_MODES
+
+__all__ = ["ExpertPolicy", "ExpertSpec"]
+
+
+@dataclass(frozen=True, eq=False)
+class ExpertSpec:
+    """What the expert needs to know about an env: its observation layout, gains and mode.
+
+    Every swarm env (single or batched) has one as ``expert_spec``.
+    """
+
+    layout: ObservationLayout
+    gains: ControllerGains
+    action_mode: str
+
+    def same_as(self, other: ExpertSpec) -> bool:
+        """True if ``other`` describes the same observation, gains and action meaning."""
+        a, b = self.layout, other.layout
+        return (
+            self.action_mode == other.action_mode
+            and self.gains == other.gains
+            and a.size == b.size
+            and np.array_equal(a.gain, b.gain)
+            and np.array_equal(a.action_scale, b.action_scale)
+        )
+
+
+def _unnormalised(env: Any) -> None:
+    """Raise if a stable-baselines3 ``VecNormalize`` rescales the observations."""
+    venv = env
+    while venv is not None:
+        if getattr(venv, "norm_obs", False) and hasattr(venv, "obs_rms"):
+            raise TypeError(
+                "ExpertPolicy reads raw observations; the env is wrapped in a VecNormalize "
+                "with norm_obs=True: pass the VecEnv below it (VecNormalize.venv)"
+            )
+        venv = getattr(venv, "venv", None)
+
+
+def _find_spec(env: Any) -> ExpertSpec:
+    base = getattr(env, "unwrapped", env)
+    spec = getattr(base, "expert_spec", None)
+    if isinstance(spec, ExpertSpec):
+        return spec
+    getter = getattr(env, "get_attr", None)  # SB3 VecEnv, Gymnasium Sync/AsyncVectorEnv
+    if callable(getter):
+        try:
+            specs = list(getter("expert_spec"))
+        except AttributeError:
+            specs = []
+        if specs and all(isinstance(s, ExpertSpec) for s in specs):
+            first = specs[0]
+            if not all(first.same_as(s) for s in specs[1:]):
+                raise TypeError(
+                    "ExpertPolicy needs sub-environments with one observation layout, gains "
+                    "and action mode; these differ between sub-environments"
+                )
+            return first
+    raise TypeError(
+        f"ExpertPolicy needs an EnergeticSwarm-v0 or EnergeticSwarmPointMass-v0 env (single, "
+        f"a Gymnasium vector env or a stable-baselines3 VecEnv of them), got "
+        f"{type(base).__name__}"
+    )
 
 
 class ExpertPolicy:
-    """The sliding-mode controller of the swarm layer, acting through an env's action space.
+    """The sliding-mode controller of the swarm layer, acting on observations.
 
-    The expert is *privileged*: it ignores the observation it is given and reads the
-    base environment's internal state (``env.unwrapped``, found through any wrappers):
-    the swarm model's evaluation at the current state and the reference at the current
-    time, from which :meth:`SwarmEnvBase.expert_nu` computes the controller's nu. It is
-    evaluated once per call, i.e. once per env step, at the state the next step starts
-    from, the same rate at which an agent acts. Call :meth:`predict` with the env's
-    latest observation (before stepping it), as in any rollout loop.
+    The swarm envs' observation holds everything the sliding laws use (see
+    :mod:`swarm_env.envs.observation`), so the expert is a function of the observation
+    alone: it reads no env state and works on a single env, a Gymnasium vector env
+    (``SyncVectorEnv``, ``AsyncVectorEnv``, the batched
+    :class:`~swarm_env.envs.vector.PointMassVectorEnv`) or a stable-baselines3 ``VecEnv``
+    (``DummyVecEnv``, ``SubprocVecEnv``; not below a ``VecNormalize`` that normalises
+    observations), and ``predict`` takes one observation or a batch. SB3's
+    ``evaluate_policy`` accepts it.
 
     The action returned is, in ``action_mode="virtual"``, ``clip(nu / action_scale, -1,
-    1)`` as float32 (so nu is reproduced up to float32 rounding, except in the rare
-    steps where the controller asks more than the scale: see the envs' action tables),
-    and in ``action_mode="residual"`` zeros (the env adds the same controller itself,
-    exactly).
+    1)`` as float32, nu being the laws at the observed state (equal to the env's own
+    controller up to the observation's float32 rounding, about 1e-6 relative; clipped
+    in the rare steps where the controller asks more than the scale: see the envs'
+    action tables), and in ``action_mode="residual"`` zeros (the env adds the same
+    controller itself, exactly).
 
     Parameters
     ----------
-    env : gymnasium.Env
-        A single (possibly wrapped) ``EnergeticSwarm-v0`` or ``EnergeticSwarmPointMass-v0``
-        env. Vectorised envs are not supported (the expert needs one env's internals):
-        build one ``ExpertPolicy`` per sub-env.
+    env : env, vector env, VecEnv or ExpertSpec
+        Anything with an ``expert_spec`` (found through Gymnasium wrappers) or a
+        ``get_attr`` that reaches one in every sub-env; or the spec itself.
 
     Raises
     ------
     TypeError
-        For a vectorised env or an env that is not a swarm env.
+        For an env that is not a swarm env, sub-envs that differ, or observations
+        normalised by a ``VecNormalize``.
     """
 
     def __init__(self, env: Any) -> None:
-        if hasattr(env, "num_envs"):
-            raise TypeError(
-                f"ExpertPolicy needs a single env, got a vectorised env with "
-                f"num_envs={env.num_envs}; create one ExpertPolicy per sub-environment"
-            )
-        base = getattr(env, "unwrapped", env)
-        if not callable(getattr(base, "expert_nu", None)):
-            raise TypeError(
-                f"ExpertPolicy needs an EnergeticSwarm-v0 or EnergeticSwarmPointMass-v0 env, "
-                f"got {type(base).__name__}"
-            )
-        self.env = env
-        self._base = base
-        self.observation_space = env.observation_space
-        self.action_space = env.action_space
+        if isinstance(env, ExpertSpec):
+            spec = env
+            self.env = None
+        else:
+            _unnormalised(env)
+            spec = _find_spec(env)
+            self.env = env
+        if spec.action_mode not in ACTION_MODES:
+            raise TypeError(f"unknown action mode {spec.action_mode!r}")
+        self.spec = spec
+        self.layout = spec.layout
+        self.num_actions = spec.layout.dim + 2
+        self.observation_shape = (spec.layout.size,)
+        self.action_shape = (self.num_actions,)
 
-    def action(self) -> np.ndarray:
-        """The expert's action at the env's current state, (n + 2,) float32."""
-        base = self._base
-        if base.action_mode == "residual":
-            return np.zeros(self.action_space.shape, dtype=np.float32)
-        nu = base.expert_nu()
-        return np.clip(nu / base.action_scale, -1.0, 1.0).astype(np.float32)
+    def nu(self, observation: Any) -> np.ndarray:
+        """The controller's nu at the observed state(s), ``(..., n + 2)`` float64."""
+        return sliding_nu(self._check(observation), self.layout, self.spec.gains)
+
+    def _check(self, observation: Any) -> np.ndarray:
+        obs = np.asarray(observation)
+        if obs.ndim not in (1, 2) or obs.shape[-1] != self.layout.size:
+            raise ValueError(
+                f"ExpertPolicy takes observations of shape ({self.layout.size},) or "
+                f"(batch, {self.layout.size}), got shape {obs.shape}"
+            )
+        return obs
 
     def predict(
         self,
@@ -71,25 +143,28 @@ class ExpertPolicy:
         episode_start: Any = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        """SB3-style ``predict``: ``(action, state)``; the observation only has its shape checked.
+        """SB3-style ``predict``: ``(action, state)``.
 
         Parameters
         ----------
-        observation : (obs_dim,) array
-            The env's latest observation (unused beyond the shape check: see the class doc).
+        observation : (obs_dim,) or (batch, obs_dim) array
         state, episode_start : ignored, returned / accepted for SB3 compatibility
         deterministic : bool
             Ignored: the expert is deterministic.
 
+        Returns
+        -------
+        action : (n + 2,) or (batch, n + 2) float32 array
+        state : the ``state`` given
+
         Raises
         ------
         ValueError
-            For a batched observation (leading dimension).
+            For an observation of another shape.
         """
-        obs = np.asarray(observation)
-        if obs.shape != self.observation_space.shape:
-            raise ValueError(
-                f"ExpertPolicy takes one observation of shape {self.observation_space.shape}, "
-                f"got shape {obs.shape}; batched (VecEnv) observations are not supported"
-            )
-        return self.action(), state
+        obs = self._check(observation)
+        if self.spec.action_mode == "residual":
+            return np.zeros(obs.shape[:-1] + self.action_shape, dtype=np.float32), state
+        nu = sliding_nu(obs, self.layout, self.spec.gains)
+        action = np.clip(nu / self.layout.action_scale, -1.0, 1.0)
+        return action.astype(np.float32), state

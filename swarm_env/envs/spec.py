@@ -21,7 +21,6 @@ __all__ = [
     "DEFAULT_REWARD_WEIGHTS",
     "EPISODE_SECONDS",
     "MAX_EPISODE_STEPS",
-    "OBS_CLIP",
     "PALETTE",
     "RENDER_MODES",
     "PlantStep",
@@ -34,8 +33,6 @@ CONTROL_HZ = 60
 EPISODE_SECONDS = 30.0
 #: ``max_episode_steps`` of the registered environments (30 s at 60 Hz).
 MAX_EPISODE_STEPS = int(EPISODE_SECONDS * CONTROL_HZ)
-#: Every observation entry is clipped to ``[-OBS_CLIP, OBS_CLIP]`` (the Box bounds).
-OBS_CLIP = 10.0
 ACTION_MODES = ("virtual", "residual")
 RENDER_MODES = ("rgb_array",)
 #: Default reward weights; see the environments' docstrings for the formula.
@@ -52,8 +49,6 @@ DEFAULT_REWARD_WEIGHTS: Mapping[str, float] = {
 BOUND_REF = 10.0
 #: Member colours (matplotlib tab10, RGB 0-255), cycled.
 PALETTE = TAB10
-
-
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,232 @@
+"""The observation of the swarm envs: layout, scales and the sliding law read back from it.
+
+The observation is *sufficient for the sliding controller*: every quantity the laws
+(19)-(27) use at a control tick is in it (center error and rate, T and J errors, the
+reference derivatives, the model's drift terms zeta, (sigma + psi)/M and xi), with the
+episode's targets T_des, J_des (reset options may change them, and the reward uses
+them) and the time features. The expert is therefore a function of the observation
+(:func:`sliding_nu`), and the task is Markov in it. Nothing is clipped: values stay
+as computed (in normal operation every entry is O(1); a diverging state can give
+large ones), only non-finite values of a state the env is about to terminate on are
+replaced (NaN -> 0, +-inf -> +-:data:`OBS_BOUND`), as are finite values beyond float32
+(also to :data:`OBS_BOUND`).
+
+Layout (n axes, M members; ``s_c, s_T, s_J`` the task's action scales, ``T*, J*`` its
+default targets, ``L, V`` the members' rms distance and relative speed at them)::
+
+    [0, n)               center error xbar - xbar_des            / 1 m
+    [n, 2n)              its rate vbar - xbar_des'               / 1 m/s
+    2n                   T - T_des                               / T*
+    2n + 1               J - J_des                               / J*
+    2n + 2               J' - J_des'                             / J*
+    [2n + 3, 3n + 3)     xbar_des''                              / s_c
+    3n + 3               T_des'                                  / s_T
+    3n + 4               J_des''                                 / s_J
+    [3n + 5, 4n + 5)     zeta, the center's drift                / s_c
+    4n + 5               (sigma + psi) / M, T's drift            / s_T
+    4n + 6               xi, J's drift                           / s_J
+    4n + 7               T_des                                   / T*
+    4n + 8               J_des                                   / J*
+    4n + 9, 4n + 10      cos, sin of the phase w t
+    4n + 11              t / 30 s
+    4n + 12              10 N / U(t) (0 unbounded)
+    [4n + 13, ...)       x_i - xbar, member-major (M n)          / L
+    [..., 4n + 13 + 2Mn) v_i - vbar, member-major (M n)          / V
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_env.core.params import ControllerGains
+from swarm_env.envs.spec import TaskSpec
+
+__all__ = ["OBS_BOUND", "ObservationLayout", "sliding_nu"]
+
+#: Magnitude that replaces +-inf (and finite values beyond float32) in an observation.
+OBS_BOUND = 1.0e6
+
+
+@dataclass(frozen=True, eq=False)
+class ObservationLayout:
+    """Where each quantity sits in the observation, and its scale.
+
+    Attributes
+    ----------
+    dim, num_members : int
+    gain : (size,) array
+        raw value * gain = observed value.
+    length_scale, speed_scale : float
+        L (m) and V (m/s).
+    temperature_scale, potential_scale : float
+        T* and J* (the task's default targets).
+    action_scale : (n + 2,) array
+        s_c (n entries), s_T, s_J.
+    """
+
+    dim: int
+    num_members: int
+    gain: np.ndarray
+    length_scale: float
+    speed_scale: float
+    temperature_scale: float
+    potential_scale: float
+    action_scale: np.ndarray
+
+    # slices and indices (n = dim)
+    @property
+    def size(self) -> int:
+        """Length of the observation, 4n + 13 + 2Mn."""
+        return 4 * self.dim + 13 + 2 * self.num_members * self.dim
+
+    @property
+    def center_error(self) -> slice:
+        return slice(0, self.dim)
+
+    @property
+    def center_error_rate(self) -> slice:
+        return slice(self.dim, 2 * self.dim)
+
+    @property
+    def temperature_error(self) -> int:
+        return 2 * self.dim
+
+    @property
+    def potential_error(self) -> int:
+        return 2 * self.dim + 1
+
+    @property
+    def potential_rate_error(self) -> int:
+        return 2 * self.dim + 2
+
+    @property
+    def reference(self) -> slice:
+        """xbar_des'', T_des', J_des'' (n + 2 entries)."""
+        return slice(2 * self.dim + 3, 3 * self.dim + 5)
+
+    @property
+    def drift(self) -> slice:
+        """zeta, (sigma + psi)/M, xi (n + 2 entries)."""
+        return slice(3 * self.dim + 5, 4 * self.dim + 7)
+
+    @property
+    def targets(self) -> slice:
+        """T_des, J_des."""
+        return slice(4 * self.dim + 7, 4 * self.dim + 9)
+
+    @property
+    def phase(self) -> slice:
+        return slice(4 * self.dim + 9, 4 * self.dim + 11)
+
+    @property
+    def time(self) -> int:
+        return 4 * self.dim + 11
+
+    @property
+    def bound(self) -> int:
+        return 4 * self.dim + 12
+
+    @property
+    def positions(self) -> slice:
+        k = 4 * self.dim + 13
+        return slice(k, k + self.num_members * self.dim)
+
+    @property
+    def velocities(self) -> slice:
+        k = 4 * self.dim + 13 + self.num_members * self.dim
+        return slice(k, k + self.num_members * self.dim)
+
+    @classmethod
+    def for_task(cls, task: TaskSpec) -> ObservationLayout:
+        """The layout of ``task``'s envs (scales fixed from its default targets)."""
+        p = task.params
+        m, n = p.num_members, p.dim
+        t_star, j_star = float(task.temperature_target), float(task.potential_target)
+        length = math.sqrt(2.0 * j_star / float(p.potential_weights.sum()))
+        speed = math.sqrt(2.0 * m * t_star / float(p.energy_weights.sum()))
+        scale = np.asarray(task.action_scale, dtype=float).copy()
+        layout = cls(n, m, np.ones(0), length, speed, t_star, j_star, scale)
+        gain = np.ones(layout.size)
+        gain[layout.temperature_error] = 1.0 / t_star
+        gain[layout.potential_error] = 1.0 / j_star
+        gain[layout.potential_rate_error] = 1.0 / j_star
+        gain[layout.reference] = 1.0 / scale
+        gain[layout.drift] = 1.0 / scale
+        gain[layout.targets] = (1.0 / t_star, 1.0 / j_star)
+        gain[layout.positions] = 1.0 / length
+        gain[layout.velocities] = 1.0 / speed
+        gain.flags.writeable = False
+        scale.flags.writeable = False
+        object.__setattr__(layout, "gain", gain)
+        return layout
+
+    def names(self) -> list[str]:
+        """One name per entry."""
+        n, m = self.dim, self.num_members
+        axes = [f"x{k}" for k in range(n)]
+        names = [f"center_error_{a}" for a in axes]
+        names += [f"center_error_rate_{a}" for a in axes]
+        names += ["temperature_error", "potential_error", "potential_rate_error"]
+        names += [f"ref_center_accel_{a}" for a in axes]
+        names += ["ref_temperature_rate", "ref_potential_accel"]
+        names += [f"drift_center_{a}" for a in axes]
+        names += ["drift_temperature", "drift_potential"]
+        names += ["temperature_target", "potential_target"]
+        names += ["phase_cos", "phase_sin", "episode_time", "bound_inverse"]
+        names += [f"member{i}_rel_position_{a}" for i in range(m) for a in axes]
+        names += [f"member{i}_rel_velocity_{a}" for i in range(m) for a in axes]
+        return names
+
+    def finish(self, raw: np.ndarray) -> np.ndarray:
+        """Scale raw values (last axis = entries) in place and return them as float32."""
+        raw *= self.gain
+        if not np.isfinite(raw).all():
+            # a state the env is about to terminate on must still observe finitely
+            np.nan_to_num(raw, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
+        np.clip(raw, -OBS_BOUND, OBS_BOUND, out=raw)  # float32 range; O(1) in operation
+        return raw.astype(np.float32)
+
+
+def sliding_nu(obs: np.ndarray, layout: ObservationLayout, gains: ControllerGains) -> np.ndarray:
+    """The sliding laws (19)-(27) evaluated on observations.
+
+    Parameters
+    ----------
+    obs : (..., size) array
+        Observations of envs with ``layout`` (any leading batch shape).
+    layout : ObservationLayout
+    gains : ControllerGains
+        The task's controller gains.
+
+    Returns
+    -------
+    (..., n + 2) float64 array
+        nu = (nu_c, nu_T, nu_J): what :class:`~swarm_env.core.sliding.SlidingController`
+        computes at the observed state, up to the observation's float32 rounding.
+    """
+    o = np.asarray(obs, dtype=np.float64)
+    n = layout.dim
+    g = gains
+    ref = o[..., layout.reference] * layout.action_scale
+    drift = o[..., layout.drift] * layout.action_scale
+    e = o[..., layout.center_error]
+    de = o[..., layout.center_error_rate]
+    s_c = de + g.center_lambda * e
+    nu = np.empty(o.shape[:-1] + (n + 2,))
+    nu[..., :n] = -(drift[..., :n] + g.center_lambda * de - ref[..., :n]) - g.center_gain * np.clip(
+        s_c / g.center_layer, -1.0, 1.0
+    )
+    s_t = o[..., layout.temperature_error] * layout.temperature_scale
+    nu[..., n] = -(drift[..., n] - ref[..., n]) - g.temperature_gain * np.clip(
+        s_t / g.temperature_layer, -1.0, 1.0
+    )
+    j_err = o[..., layout.potential_error] * layout.potential_scale
+    dj = o[..., layout.potential_rate_error] * layout.potential_scale
+    s_j = dj + g.potential_lambda * j_err
+    nu[..., n + 1] = -(drift[..., n + 1] + g.potential_lambda * dj - ref[..., n + 1]) - (
+        g.potential_gain * np.clip(s_j / g.potential_layer, -1.0, 1.0)
+    )
+    return nu
