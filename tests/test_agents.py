@@ -626,3 +626,17 @@ def test_ppo_virtual_learns_on_its_training_episodes(tmp_path):
     first_rew, last_rew = np.mean(hist["ep_rew_mean"][:3]), np.mean(hist["ep_rew_mean"][-3:])
     assert last_len > first_len + 8, hist["ep_len_mean"]
     assert last_rew > first_rew + 50, hist["ep_rew_mean"]
+
+
+# ----------------------------------------------------------------------------- layout
+
+
+def test_rl_and_env_modules_stay_small():
+    """No module of swarm_env.rl or swarm_env.envs passes 600 lines (a larger one is two)."""
+    sizes = {
+        str(p.relative_to(ROOT)): len(p.read_text().splitlines())
+        for folder in ("swarm_env/rl", "swarm_env/envs")
+        for p in (ROOT / folder).glob("*.py")
+    }
+    big = {k: v for k, v in sizes.items() if v > 600}
+    assert not big, big

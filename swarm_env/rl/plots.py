@@ -1,0 +1,66 @@
+"""Figures of the RL baselines: errors against time over paired episodes."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from swarm_env.rl.rollouts import EpisodeRecord
+
+__all__ = ["plot_errors"]
+
+
+def plot_errors(
+    records: Mapping[str, list[EpisodeRecord]],
+    path: str | Path,
+    *,
+    temperature_target: float,
+    potential_target: float,
+    title: str = "",
+) -> Path:
+    """Mean over episodes of the center, T and J errors against time, one line per policy.
+
+    Episodes that terminated early drop out of the mean after their last step (so a
+    line that goes on late may stand for a single surviving episode).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True)
+    panels = (
+        ("|xbar - xbar_des| [m]", lambda r: r.center_error),
+        ("|T - T_des|", lambda r: np.abs(r.temperature - temperature_target)),
+        ("|J - J_des| [m²]", lambda r: np.abs(r.potential - potential_target)),
+    )
+    for label, recs in records.items():
+        k = max(len(r.t) for r in recs)
+        t = next(r.t for r in recs if len(r.t) == k)
+        for ax, (_, series) in zip(axes, panels, strict=True):
+            stack = np.full((len(recs), k), np.nan)
+            for i, r in enumerate(recs):
+                stack[i, : len(r.t)] = series(r)
+            with np.errstate(all="ignore"):
+                mean = np.nanmean(stack, axis=0)
+            ax.plot(t, np.maximum(mean, 1e-6), label=label, lw=1.2)
+    for ax, (ylabel, _) in zip(axes, panels, strict=True):
+        ax.set_yscale("log")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    n = len(next(iter(records.values())))
+    axes[0].set_title(title or f"errors, mean over {n} paired episodes")
+    handles, labels = axes[0].get_legend_handles_labels()
+    ncol = min(len(labels), 3)
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    rows = -(-len(labels) // ncol)
+    fig.tight_layout(rect=(0, 0.03 * rows + 0.01, 1, 1))
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
