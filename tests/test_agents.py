@@ -250,7 +250,7 @@ def test_transfer_space_check_fails_clearly(pm_run):
     assert env_signature(robot)["observation_names"] == meta["signature"]["observation_names"]
     robot.close()
     big = make_env(POINT, "virtual", env_kwargs={"num_members": 8})
-    with pytest.raises(ValueError, match=r"observation shape \(45,\).*\(53,\).*8 members"):
+    with pytest.raises(ValueError, match=r"observation shape \(49,\).*\(57,\).*8 members"):
         check_compatible(meta["signature"], big, what="model")
     big.close()
     reg = make_env(POINT, "virtual", env_kwargs={"task": "regulation", "num_members": 6})
@@ -277,7 +277,7 @@ def test_train_outputs(pm_run):
     hist = summary["training_history"]
     assert hist["timesteps"] and len(hist["ep_len_mean"]) == len(hist["timesteps"])
     assert summary["normalize"]["norm_obs"] is True
-    assert summary["env_signature"]["observation_shape"] == [45]
+    assert summary["env_signature"]["observation_shape"] == [49]
 
 
 def test_compare_pairs_episodes_and_tables_come_from_rollouts(pm_run, tmp_path):

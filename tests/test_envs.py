@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 import warnings
@@ -109,7 +110,10 @@ def test_gymnasium_and_sb3_checkers_pass_without_warnings(env_id):
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            check_env(env.unwrapped)
+            # the robot env declares "human" (PyBullet's GUI): without a display the
+            # checker cannot make it; rgb_array rendering is tested below
+            headless = "human" in env.metadata["render_modes"] and not os.environ.get("DISPLAY")
+            check_env(env.unwrapped, skip_render_check=headless)
             sb3_check_env(env.unwrapped)
         messages = [str(w.message) for w in caught]
         assert not messages, messages
@@ -124,7 +128,7 @@ def test_spaces_observations_and_reward_terms(env_id):
         base = env.unwrapped
         n, m = base.dim, base.num_members
         assert env.action_space.shape == (n + 2,) and env.action_space.dtype == np.float32
-        assert env.observation_space.shape == (4 * n + 13 + 2 * m * n,)
+        assert env.observation_space.shape == (5 * n + 15 + 2 * m * n,)
         assert len(base.observation_names) == env.observation_space.shape[0]
         obs, info = env.reset(seed=1)
         assert obs in env.observation_space
@@ -300,7 +304,7 @@ def test_expert_policy_interface_and_errors():
     assert state == "s" and np.array_equal(action, np.zeros(4, dtype=np.float32))
     batch, _ = expert.predict(np.stack([obs, obs, obs]))
     assert batch.shape == (3, 4) and batch.dtype == np.float32
-    with pytest.raises(ValueError, match=r"shape \(45,\) or \(batch, 45\)"):
+    with pytest.raises(ValueError, match=r"shape \(49,\) or \(batch, 49\)"):
         expert.predict(obs[:-1])
     env.close()
     with pytest.raises(TypeError, match="EnergeticSwarm"):
@@ -401,7 +405,7 @@ def test_expert_refuses_normalised_observations():
     venv = VecNormalize(DummyVecEnv([lambda: make(POINT)]))
     with pytest.raises(TypeError, match="VecNormalize"):
         ExpertPolicy(venv)
-    assert ExpertPolicy(venv.venv).layout.size == 45
+    assert ExpertPolicy(venv.venv).layout.size == 49
     venv.close()
 
 

@@ -54,7 +54,7 @@ def test_make_vec_returns_the_batched_env():
     assert isinstance(env.unwrapped, PointMassVectorEnv)
     assert env.num_envs == 3 and env.max_episode_steps == 1800
     assert env.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
-    assert env.observation_space.shape == (3, 45) and env.action_space.shape == (3, 4)
+    assert env.observation_space.shape == (3, 49) and env.action_space.shape == (3, 4)
     assert env.single_observation_space == gymnasium.make(POINT).observation_space
     env.close()
 

@@ -32,6 +32,13 @@ default targets, ``L, V`` the members' rms distance and relative speed at them):
     4n + 12              10 N / U(t) (0 unbounded)
     [4n + 13, ...)       x_i - xbar, member-major (M n)          / L
     [..., 4n + 13 + 2Mn) v_i - vbar, member-major (M n)          / V
+    [4n + 13 + 2Mn, 5n + 15 + 2Mn)
+                         the sliding variables s_c = e' + lambda_c e (n), s_T = T - T_des,
+                         s_J = (J - J_des)' + lambda_J (J - J_des), each divided by its
+                         boundary-layer width eps (the laws saturate at |s / eps| = 1)
+
+The last n + 2 entries repeat information of the first ones in the form the laws use it;
+they are computed from the same raw values (:meth:`ObservationLayout.finish`).
 """
 
 from __future__ import annotations
@@ -65,6 +72,8 @@ class ObservationLayout:
         T* and J* (the task's default targets).
     action_scale : (n + 2,) array
         s_c (n entries), s_T, s_J.
+    gains : ControllerGains
+        The task's sliding-law gains (lambdas and layer widths of the sliding entries).
     """
 
     dim: int
@@ -75,12 +84,13 @@ class ObservationLayout:
     temperature_scale: float
     potential_scale: float
     action_scale: np.ndarray
+    gains: ControllerGains
 
     # slices and indices (n = dim)
     @property
     def size(self) -> int:
-        """Length of the observation, 4n + 13 + 2Mn."""
-        return 4 * self.dim + 13 + 2 * self.num_members * self.dim
+        """Length of the observation, 5n + 15 + 2Mn."""
+        return 5 * self.dim + 15 + 2 * self.num_members * self.dim
 
     @property
     def center_error(self) -> slice:
@@ -139,6 +149,12 @@ class ObservationLayout:
         k = 4 * self.dim + 13 + self.num_members * self.dim
         return slice(k, k + self.num_members * self.dim)
 
+    @property
+    def sliding(self) -> slice:
+        """s_c / eps_c (n), s_T / eps_T, s_J / eps_J."""
+        k = 4 * self.dim + 13 + 2 * self.num_members * self.dim
+        return slice(k, k + self.dim + 2)
+
     @classmethod
     def for_task(cls, task: TaskSpec) -> ObservationLayout:
         """The layout of ``task``'s envs (scales fixed from its default targets)."""
@@ -148,7 +164,7 @@ class ObservationLayout:
         length = math.sqrt(2.0 * j_star / float(p.potential_weights.sum()))
         speed = math.sqrt(2.0 * m * t_star / float(p.energy_weights.sum()))
         scale = np.asarray(task.action_scale, dtype=float).copy()
-        layout = cls(n, m, np.ones(0), length, speed, t_star, j_star, scale)
+        layout = cls(n, m, np.ones(0), length, speed, t_star, j_star, scale, task.gains)
         gain = np.ones(layout.size)
         gain[layout.temperature_error] = 1.0 / t_star
         gain[layout.potential_error] = 1.0 / j_star
@@ -158,6 +174,10 @@ class ObservationLayout:
         gain[layout.targets] = (1.0 / t_star, 1.0 / j_star)
         gain[layout.positions] = 1.0 / length
         gain[layout.velocities] = 1.0 / speed
+        g = task.gains
+        gain[layout.sliding] = 1.0 / np.array(
+            [g.center_layer] * n + [g.temperature_layer, g.potential_layer]
+        )
         gain.flags.writeable = False
         scale.flags.writeable = False
         object.__setattr__(layout, "gain", gain)
@@ -178,10 +198,18 @@ class ObservationLayout:
         names += ["phase_cos", "phase_sin", "episode_time", "bound_inverse"]
         names += [f"member{i}_rel_position_{a}" for i in range(m) for a in axes]
         names += [f"member{i}_rel_velocity_{a}" for i in range(m) for a in axes]
+        names += [f"sliding_center_{a}" for a in axes]
+        names += ["sliding_temperature", "sliding_potential"]
         return names
 
     def finish(self, raw: np.ndarray) -> np.ndarray:
-        """Scale raw values (last axis = entries) in place and return them as float32."""
+        """Fill the sliding entries, scale raw values (last axis = entries) in place and
+        return them as float32. Every other entry must hold its raw value."""
+        n, g = self.dim, self.gains
+        k = self.sliding.start
+        raw[..., k : k + n] = raw[..., n : 2 * n] + g.center_lambda * raw[..., :n]
+        raw[..., k + n] = raw[..., 2 * n]
+        raw[..., k + n + 1] = raw[..., 2 * n + 2] + g.potential_lambda * raw[..., 2 * n + 1]
         raw *= self.gain
         if not np.isfinite(raw).all():
             # a state the env is about to terminate on must still observe finitely

@@ -211,6 +211,30 @@ _WRAPPER: dict[str, Check] = {
 }
 
 
+def _floats(name: str, value: Any) -> list[float]:
+    if not isinstance(value, list) or not value:
+        raise ConfigError(f"{name} must be a non-empty list of numbers, got {value!r}")
+    return [_real(0.0)(f"{name}[{i}]", v) for i, v in enumerate(value)]
+
+
+_PRETRAIN: dict[str, Check] = {
+    "rounds": _integer(1),
+    "n_envs": _integer(1),
+    "steps": _integer(1),
+    "epochs": _integer(1),
+    "batch_size": _integer(1),
+    "learning_rate": _real(0.0, low_open=True),
+    "expert_fraction": _real(0.0, 1.0),
+    "action_weights": _floats,
+    "critic_steps": _integer(0),
+}
+
+_LIMITS: dict[str, Check] = {
+    key: _real(0.0, low_open=True)
+    for key in ("center_rmse", "temperature_error", "potential_error", "effort")
+}
+
+
 def _normalize(name: str, value: Any) -> dict[str, Any] | bool:
     if isinstance(value, bool):
         return value
@@ -233,7 +257,7 @@ RUN_KEYS: dict[str, Check] = {
     "n_timesteps": _integer(1),
     "n_envs": _integer(1),
     "policy": _one_of("MlpPolicy"),
-    "vec_env": _one_of("subproc", "dummy"),
+    "vec_env": _one_of("subproc", "dummy", "batched"),
     "normalize": _normalize,
     "env_kwargs": _env_kwargs,
     "max_episode_steps": _integer(1),
@@ -243,6 +267,9 @@ RUN_KEYS: dict[str, Check] = {
     "eval_max_episode_steps": _integer(1),
     "checkpoint_freq": _integer(1),
     "torch_threads": _integer(1),
+    "pretrain": lambda n, v: _mapping(n, v, _PRETRAIN),
+    "eval_select": _one_of("return", "targets"),
+    "eval_limits": lambda n, v: _mapping(n, v, _LIMITS),
 }
 
 _COMMON: dict[str, Check] = {
@@ -298,6 +325,9 @@ RUN_DEFAULTS: dict[str, Any] = {
     "eval_max_episode_steps": None,  # None: max_episode_steps
     "checkpoint_freq": 50_000,
     "torch_threads": None,  # None: torch's default
+    "pretrain": None,  # None: no behaviour cloning
+    "eval_select": "return",
+    "eval_limits": {},
 }
 
 
@@ -495,4 +525,17 @@ def load_config(
                 f"{where}: batch_size={hyper['batch_size']} exceeds the rollout size "
                 f"n_steps * n_envs = {rollout}"
             )
+    if full_run["vec_env"] == "batched" and env_id != "EnergeticSwarmPointMass-v0":
+        raise ConfigError(f"{where}: vec_env 'batched' exists for EnergeticSwarmPointMass-v0 only")
+    if full_run["pretrain"] is not None:
+        norm = full_run["normalize"]
+        norm_obs = norm is True or (isinstance(norm, dict) and norm.get("norm_obs", True))
+        if algo != "ppo" or action_mode != "virtual" or norm_obs:
+            raise ConfigError(
+                f"{where}: pretrain (behaviour cloning of the expert) needs algo ppo, "
+                f"action_mode virtual and no observation normalisation (normalize: "
+                f"{{norm_obs: false}}); got {algo}, {action_mode}, normalize={norm!r}"
+            )
+    if full_run["eval_select"] == "targets" and env_id != "EnergeticSwarmPointMass-v0":
+        raise ConfigError(f"{where}: eval_select 'targets' needs EnergeticSwarmPointMass-v0")
     return TrainConfig(algo, env_id, action_mode, full_run, hyper, str(file))

@@ -135,71 +135,30 @@ def build_config(
     return load_config(algo, env_id, action_mode, path=config, overrides=overrides)
 
 
-def _save_stats_callback(path: Path) -> Any:
-    from stable_baselines3.common.callbacks import BaseCallback
+def _pretrain(model: Any, cfg: TrainConfig, seed: int, callback: Any) -> dict[str, Any]:
+    """Behaviour cloning of the expert, then the critic's warm-up (see rl.imitation)."""
+    from swarm_env.rl.imitation import CloneConfig, clone_expert, warm_up_critic
 
-    class SaveVecNormalize(BaseCallback):
-        """Save the VecNormalize statistics next to the new best model."""
-
-        def _on_step(self) -> bool:
-            vn = self.model.get_vec_normalize_env()
-            if vn is not None:
-                vn.save(str(path))
-            return True
-
-    return SaveVecNormalize()
-
-
-def _info_logger(every: int) -> Any:
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class SwarmInfoLogger(BaseCallback):
-        """Swarm errors to TensorBoard (``swarm/``) and a training history for train.json.
-
-        Every ``every`` steps (at the end of a rollout): the mean center error, |T - 1|,
-        saturated and infeasible share of the steps since the last record, and the mean
-        length and return of SB3's last 100 training episodes.
-        """
-
-        def _on_training_start(self) -> None:
-            self._sums = np.zeros(4)
-            self._count = 0
-            self._last = -every
-            self.history: dict[str, list[float]] = {
-                k: [] for k in ("timesteps", "ep_len_mean", "ep_rew_mean", "center_error")
-            }
-
-        def _on_step(self) -> bool:
-            for info in self.locals.get("infos", ()):
-                if "center_error" in info:
-                    self._sums += (
-                        info["center_error"],
-                        abs(info["temperature"] - 1.0),
-                        float(info.get("saturated", False)),
-                        float(info.get("infeasible", False)),
-                    )
-                    self._count += 1
-            return True
-
-        def _on_rollout_end(self) -> None:
-            if not self._count or self.num_timesteps - self._last < every:
-                return
-            mean = self._sums / self._count
-            names = ("center_error", "temperature_error_abs", "saturated", "infeasible")
-            for name, val in zip(names, mean, strict=True):
-                self.logger.record(f"swarm/{name}", float(val))
-            episodes = list(self.model.ep_info_buffer or [])
-            if episodes:
-                h = self.history
-                h["timesteps"].append(int(self.num_timesteps))
-                h["ep_len_mean"].append(float(np.mean([e["l"] for e in episodes])))
-                h["ep_rew_mean"].append(float(np.mean([e["r"] for e in episodes])))
-                h["center_error"].append(float(mean[0]))
-            self._sums[:] = 0.0
-            self._count = 0
-            self._last = self.num_timesteps
-
-    return SwarmInfoLogger()
+    settings = dict(cfg.run["pretrain"])
+    clone = CloneConfig(**settings)
+    t0 = time.perf_counter()
+    history = clone_expert(
+        model,
+        {"action_mode": cfg.action_mode, **cfg.run["env_kwargs"]},
+        clone,
+        seed=seed + 2000,
+        max_episode_steps=cfg.run["max_episode_steps"],
+    )
+    cloned = time.perf_counter() - t0
+    if clone.critic_steps:
+        warm_up_critic(model, clone.critic_steps, callback)
+    return {
+        "settings": settings,
+        "rounds": history,
+        "clone_wall_time_s": cloned,
+        "critic_steps": clone.critic_steps,
+        "wall_time_s": time.perf_counter() - t0,
+    }
 
 
 def train(
@@ -283,6 +242,8 @@ def train(
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
+    from swarm_env.rl.callbacks import CurveCallback, info_logger, save_stats_callback
+
     threads = torch_threads if torch_threads is not None else run["torch_threads"]
     if threads is not None:
         torch.set_num_threads(int(threads))
@@ -292,32 +253,63 @@ def train(
     factory = _EnvFactory(
         env_id, action_mode, run["env_kwargs"], run["max_episode_steps"], run["training_wrapper"]
     )
-    vec_cls = SubprocVecEnv if n > 1 and run["vec_env"] == "subproc" else DummyVecEnv
-    venv = make_vec_env(factory, n_envs=n, seed=seed, vec_env_cls=vec_cls)
+    point_mass = env_id == "EnergeticSwarmPointMass-v0"
+    if run["vec_env"] == "batched":
+        from stable_baselines3.common.vec_env import VecMonitor
+
+        from swarm_env.rl.vec_env import BatchedVecEnv
+
+        venv = VecMonitor(
+            BatchedVecEnv(
+                n,
+                {"action_mode": action_mode, **run["env_kwargs"]},
+                max_episode_steps=run["max_episode_steps"],
+                training_wrapper=run["training_wrapper"],
+            )
+        )
+        venv.seed(seed)
+        vec_name = "BatchedVecEnv"
+    else:
+        vec_cls = SubprocVecEnv if n > 1 and run["vec_env"] == "subproc" else DummyVecEnv
+        venv = make_vec_env(factory, n_envs=n, seed=seed, vec_env_cls=vec_cls)
+        vec_name = vec_cls.__name__
     eval_steps = run["eval_max_episode_steps"] or run["max_episode_steps"]
-    eval_env = make_vec_env(
-        _EnvFactory(env_id, action_mode, run["env_kwargs"], eval_steps),
-        n_envs=1,
-        seed=seed + 1000,
-        vec_env_cls=DummyVecEnv,
-    )
     norm = cfg.normalize
     if norm is not None:
         venv = VecNormalize(venv, **norm)
-        # evaluation sees the training statistics (synced by EvalCallback), raw rewards
-        eval_env = VecNormalize(
-            eval_env,
-            training=False,
-            norm_obs=norm["norm_obs"],
-            norm_reward=False,
-            clip_obs=norm.get("clip_obs", 10.0),
-        )
     best_stats = out_dir / "best_vecnormalize.pkl"
     for stale in ("best_model.zip", "best_vecnormalize.pkl"):
         (out_dir / stale).unlink(missing_ok=True)
     eval_freq = max(min(run["eval_freq"], total) // n, 1)
-    callbacks = [
-        EvalCallback(
+    eval_env = None
+    if point_mass:  # learning curve with the comparison's metrics, on the batched env
+        evals: Any = CurveCallback(
+            {"action_mode": action_mode, **run["env_kwargs"]},
+            out_dir,
+            eval_freq=min(run["eval_freq"], total),
+            n_episodes=run["n_eval_episodes"],
+            seed=seed + 1000,
+            max_steps=eval_steps,
+            select=run["eval_select"],
+            limits=run["eval_limits"],
+        )
+    else:
+        eval_env = make_vec_env(
+            _EnvFactory(env_id, action_mode, run["env_kwargs"], eval_steps),
+            n_envs=1,
+            seed=seed + 1000,
+            vec_env_cls=DummyVecEnv,
+        )
+        if norm is not None:
+            # evaluation sees the training statistics (synced by EvalCallback), raw rewards
+            eval_env = VecNormalize(
+                eval_env,
+                training=False,
+                norm_obs=norm["norm_obs"],
+                norm_reward=False,
+                clip_obs=norm.get("clip_obs", 10.0),
+            )
+        evals = EvalCallback(
             eval_env,
             n_eval_episodes=run["n_eval_episodes"],
             eval_freq=eval_freq,
@@ -325,15 +317,17 @@ def train(
             log_path=str(out_dir / "eval"),
             deterministic=True,
             verbose=0,
-            callback_on_new_best=_save_stats_callback(best_stats) if norm else None,
-        ),
+            callback_on_new_best=save_stats_callback(best_stats) if norm else None,
+        )
+    callbacks = [
+        evals,
         CheckpointCallback(
             save_freq=max(run["checkpoint_freq"] // n, 1),
             save_path=str(out_dir / "checkpoints"),
             name_prefix="model",
             save_vecnormalize=norm is not None,
         ),
-        _info_logger(every=max(min(1000, total // 10), 1)),
+        info_logger(every=max(min(1000, total // 10), 1)),
     ]
     model = algo_class(cfg.algo)(
         run["policy"],
@@ -358,13 +352,21 @@ def train(
     setattr(model, META_KEY, meta)  # saved in every zip (SB3 stores JSON-able attributes)
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     t0 = time.perf_counter()
+    pretrain_log: dict[str, Any] | None = None
     try:
-        model.learn(
-            total_timesteps=total,
-            callback=CallbackList(callbacks),
-            progress_bar=progress,
-            tb_log_name=cfg.algo,
-        )
+        if run["pretrain"] is not None:
+            pretrain_log = _pretrain(model, cfg, seed, CallbackList(callbacks))
+        remaining = total - model.num_timesteps
+        if remaining > 0:
+            model.learn(
+                total_timesteps=remaining,
+                callback=CallbackList(callbacks),
+                progress_bar=progress,
+                tb_log_name=cfg.algo,
+                reset_num_timesteps=model.num_timesteps == 0,
+            )
+        if point_mass:
+            evals.evaluate()  # the final model is on the curve too
         wall = time.perf_counter() - t0
         model_path = out_dir / "model.zip"
         model.save(str(model_path))
@@ -372,12 +374,17 @@ def train(
             model.get_vec_normalize_env().save(str(out_dir / "vecnormalize.pkl"))
     finally:
         venv.close()
-        eval_env.close()
-    evals = callbacks[0]
+        if eval_env is not None:
+            eval_env.close()
     best_path = out_dir / "best_model.zip"
-    timesteps = [int(t) for t in evals.evaluations_timesteps]
-    means = [float(np.mean(r)) for r in evals.evaluations_results]
-    best_i = int(np.argmax(means)) if means else None
+    if point_mass:
+        timesteps = [int(r["timesteps"]) for r in evals.rows]
+        means = [float(r["return"]) for r in evals.rows]
+        best_i = evals.best_index
+    else:
+        timesteps = [int(t) for t in evals.evaluations_timesteps]
+        means = [float(np.mean(r)) for r in evals.evaluations_results]
+        best_i = int(np.argmax(means)) if means else None
     summary = {
         "algo": cfg.algo,
         "env_id": env_id,
@@ -386,7 +393,7 @@ def train(
         "steps_requested": total,
         "num_timesteps": int(model.num_timesteps),
         "n_envs": n,
-        "vec_env": vec_cls.__name__,
+        "vec_env": vec_name,
         "wall_time_s": wall,
         "steps_per_s": model.num_timesteps / wall if wall > 0 else None,
         "started_at": started,
@@ -397,6 +404,9 @@ def train(
         "evaluations": {"timesteps": timesteps, "mean_return": means},
         # training episodes (shaped reward, training limits), last 100 at each record
         "training_history": callbacks[2].history,
+        "learning_curve": evals.rows if point_mass else None,
+        "expert_on_eval_episodes": evals.expert_means if point_mass else None,
+        "pretrain": pretrain_log,
         "best_mean_return": means[best_i] if best_i is not None else None,
         "best_timestep": timesteps[best_i] if best_i is not None else None,
         "files": {

@@ -1,0 +1,188 @@
+"""Behaviour cloning of the sliding controller into an SB3 policy (DAgger), critic warm-up.
+
+The expert is a function of the observation (:class:`~swarm_env.ExpertPolicy`), so any
+visited state can be labelled with its action. :func:`clone_expert` runs the batched
+point-mass env for ``rounds`` rounds: in round ``k`` each step's action is the expert's
+with probability ``expert_fraction ** k`` and the learner's (its deterministic mean)
+otherwise, every visited observation is labelled with the expert's action and added to
+the data set, and the policy's action mean is fitted to the labels by weighted least
+squares (Adam, ``epochs`` passes over all data so far). Round 0 is plain behaviour
+cloning; the later rounds put the learner's own mistakes in the data (DAgger, Ross et
+al. 2011). The env keeps running across rounds (autoreset), so the data spans whole
+episodes. :func:`warm_up_critic` then trains only the value function with PPO's own
+updates, so that fine-tuning does not start from a random critic.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from swarm_env.envs.expert import ExpertPolicy
+from swarm_env.envs.vector import PointMassVectorEnv
+
+__all__ = ["CloneConfig", "clone_expert", "policy_actions", "warm_up_critic"]
+
+
+@dataclass(frozen=True)
+class CloneConfig:
+    """Settings of :func:`clone_expert` (the ``pretrain`` section of a config).
+
+    Attributes
+    ----------
+    rounds : int
+        DAgger rounds; round 0 rolls out the expert alone.
+    n_envs : int
+        Swarms stepped together.
+    steps : int
+        Steps per swarm per round.
+    epochs : int
+        Passes over the data set after each round.
+    batch_size : int
+    learning_rate : float
+        Adam's, decayed linearly to 10 % over the rounds.
+    expert_fraction : float
+        In round k the expert acts with probability ``expert_fraction ** k``.
+    action_weights : sequence of float, optional
+        Per action entry weight of the squared error (default ones).
+    critic_steps : int
+        PPO steps with the actor frozen after cloning (0: none).
+    """
+
+    rounds: int = 6
+    n_envs: int = 64
+    steps: int = 900
+    epochs: int = 6
+    batch_size: int = 2048
+    learning_rate: float = 1e-3
+    expert_fraction: float = 0.5
+    action_weights: Sequence[float] | None = None
+    critic_steps: int = 0
+
+
+def policy_actions(policy: Any, obs: np.ndarray) -> np.ndarray:
+    """The deterministic actions of an SB3 policy on a batch of observations (clipped)."""
+    action, _ = policy.predict(obs, deterministic=True)
+    return np.asarray(action, dtype=np.float32)
+
+
+def _fit(policy: Any, obs: np.ndarray, target: np.ndarray, cfg: CloneConfig, lr: float,
+         rng: np.random.Generator) -> float:  # fmt: skip
+    """``epochs`` passes of weighted least squares on the policy's action mean; last loss."""
+    import torch
+
+    params = [p for p in policy.parameters() if p.requires_grad]
+    opt = torch.optim.Adam(params, lr=lr)
+    weights = torch.as_tensor(
+        np.ones(target.shape[1]) if cfg.action_weights is None else cfg.action_weights,
+        dtype=torch.float32,
+    )
+    obs_t = torch.as_tensor(obs)
+    target_t = torch.as_tensor(target)
+    loss_value = float("nan")
+    policy.set_training_mode(True)
+    for _ in range(cfg.epochs):
+        order = torch.as_tensor(rng.permutation(len(obs)))
+        for start in range(0, len(obs), cfg.batch_size):
+            idx = order[start : start + cfg.batch_size]
+            dist = policy.get_distribution(obs_t[idx])
+            mean = dist.distribution.mean
+            loss = (weights * (mean - target_t[idx]) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            loss_value = float(loss.detach())
+    policy.set_training_mode(False)
+    return loss_value
+
+
+def clone_expert(
+    model: Any,
+    env_kwargs: Mapping[str, Any],
+    cfg: CloneConfig,
+    *,
+    seed: int,
+    max_episode_steps: int | None = None,
+) -> list[dict[str, float]]:
+    """Fit ``model.policy`` to the expert by DAgger on the batched point-mass env.
+
+    Parameters
+    ----------
+    model : stable_baselines3 PPO
+        Its policy's action mean is trained (virtual action mode).
+    env_kwargs : mapping
+        Point-mass env keywords (``action_mode`` must be ``"virtual"``).
+    cfg : CloneConfig
+    seed : int
+        Env seeds ``seed + i``; the mixing and shuffling generator.
+    max_episode_steps : int, optional
+
+    Returns
+    -------
+    list of dict
+        Per round: samples so far, training loss, RMS action error of the learner on
+        this round's data before fitting, wall time.
+    """
+    kwargs = dict(env_kwargs)
+    if max_episode_steps is not None:
+        kwargs["max_episode_steps"] = int(max_episode_steps)
+    env = PointMassVectorEnv(cfg.n_envs, **kwargs)
+    if env.action_mode != "virtual":
+        raise ValueError("behaviour cloning of the expert needs action_mode='virtual'")
+    expert = ExpertPolicy(env)
+    rng = np.random.default_rng([seed, 0xB0C])
+    obs, _ = env.reset(seed=seed)
+    data_obs: list[np.ndarray] = []
+    data_act: list[np.ndarray] = []
+    history = []
+    t0 = time.perf_counter()
+    for k in range(cfg.rounds):
+        beta = cfg.expert_fraction**k
+        round_obs = np.empty((cfg.steps, cfg.n_envs, obs.shape[1]), dtype=np.float32)
+        round_act = np.empty((cfg.steps, cfg.n_envs, env.single_action_space.shape[0]), np.float32)
+        for step in range(cfg.steps):
+            label, _ = expert.predict(obs)
+            round_obs[step], round_act[step] = obs, label
+            if beta >= 1.0:
+                action = label
+            else:
+                action = policy_actions(model.policy, obs) if k else label
+                use_expert = rng.uniform(size=cfg.n_envs) < beta
+                action[use_expert] = label[use_expert]
+            obs, _, _, _, _ = env.step(action)
+        flat_obs = round_obs.reshape(-1, obs.shape[1])
+        flat_act = round_act.reshape(-1, round_act.shape[2])
+        before = policy_actions(model.policy, flat_obs)
+        data_obs.append(flat_obs)
+        data_act.append(flat_act)
+        lr = cfg.learning_rate * (1.0 - 0.9 * k / max(cfg.rounds - 1, 1))
+        loss = _fit(model.policy, np.concatenate(data_obs), np.concatenate(data_act), cfg, lr, rng)
+        history.append(
+            {
+                "round": k,
+                "samples": int(sum(len(o) for o in data_obs)),
+                "loss": loss,
+                "action_rmse_before_fit": float(np.sqrt(np.mean((before - flat_act) ** 2))),
+                "wall_time_s": time.perf_counter() - t0,
+            }
+        )
+    env.close()
+    return history
+
+
+def warm_up_critic(model: Any, steps: int, callback: Any = None) -> None:
+    """Run ``steps`` of PPO with the actor frozen (only the value function learns)."""
+    policy = model.policy
+    actor = [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
+    actor.append(policy.log_std)
+    for p in actor:
+        p.requires_grad_(False)
+    try:
+        model.learn(total_timesteps=steps, callback=callback, reset_num_timesteps=False)
+    finally:
+        for p in actor:
+            p.requires_grad_(True)
