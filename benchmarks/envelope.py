@@ -81,7 +81,10 @@ def bench_envelope(
         "points": len(last["points"]),
         "rows": rows,
         "cores": os.cpu_count(),
-        **{k: tm[k] for k in ("cpu_s", "sim_s", "trial_s", "qp_s", "lp_s", "lp_calls", "qp_steps")},
+        **{
+            k: tm[k] for k in ("cpu_s", "process_s", "sim_s", "trial_s", "qp_s", "lp_s", "lp_calls")
+        },
+        "qp_steps": tm["qp_steps"],
         "lp_ms_per_call": 1e3 * tm["lp_s"] / max(tm["lp_calls"], 1),
         "qp_us_per_step": 1e6 * tm["qp_s"] / max(tm["qp_steps"], 1),
         "out": str(base),
@@ -109,6 +112,8 @@ def format_bench(result: dict[str, Any]) -> str:
         f"QP allocator: {result['qp_s']:.1f} s ({100 * result['qp_s'] / cpu:.1f} %), "
         f"{result['qp_steps']} steps, {result['qp_us_per_step']:.0f} us/step; the trials' "
         f"model, sliding laws and RK4: {other:.1f} s",
+        f"CPU time of the workers' processes: {result['process_s']:.1f} s (the per-point "
+        "times above are wall times inside the workers)",
         f"LP (min_feasible_allocation): {result['lp_calls']} calls, "
         f"{result['lp_ms_per_call']:.2f} ms/call, {100 * result['lp_s'] / cpu:.1f} %",
     ]

@@ -434,6 +434,7 @@ def test_bench_is_found_in_the_checkout():
                 },
             ],
             "cpu_s": 9.9,
+            "process_s": 9.5,
             "sim_s": 2.0,
             "trial_s": 6.0,
             "qp_s": 2.0,

@@ -172,7 +172,7 @@ def point_statistic(values: list[float], statistic: str) -> float:
 
 def _measure_point(reference: Reference, config: EnvelopeConfig) -> dict[str, Any]:
     """Every initial condition of a point, verified at multiples of the point statistic."""
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     model = SwarmModel(config.params)
     runs = [_Measurement(model, reference, config, seed) for seed in config.seeds]
     for meas in runs:
@@ -227,6 +227,8 @@ def _measure_point(reference: Reference, config: EnvelopeConfig) -> dict[str, An
         window_steps=config.window_steps,
     )
     out["total_s"] = time.perf_counter() - start
+    # CPU seconds this process spent: below total_s when other work shares the cores
+    out["process_s"] = time.process_time() - cpu
     return out
 
 

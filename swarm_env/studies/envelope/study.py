@@ -149,6 +149,12 @@ def _timing(report: SweepReport, points: list[dict[str, Any]]) -> dict[str, Any]
                 ("lp_s", "lp_s"),
             )
         },
+        # CPU time actually spent (wall per point includes waiting for a shared core)
+        "process_s": (
+            float(sum(p["process_s"] for p in points))
+            if all("process_s" in p for p in points)
+            else None
+        ),
         "lp_calls": int(sum(p["lp_calls"] for p in points)),
         "qp_steps": int(sum(p["qp_steps"] for p in points)),
     }
