@@ -2,7 +2,7 @@
 
     energetic-swarm envelope --out DIR [--grid N] [--ics K] [--workers W] [--ray [--address A]]
                              [--members M] [--duration S] [--rel-tol R] [--tracking ...]
-    energetic-swarm envelope --bench [--grid N] [--ics K]   # 1 vs 2 workers, LP/QP shares
+    energetic-swarm envelope --bench [--grid 4] [--ics 2]   # 1 vs 2 workers, LP/QP shares
     energetic-swarm envelope-check --T 10 --J 12 --u-max 17 [--fit DIR/envelope.json]
                                    [--T-rate R --J-accel A] [--simulate] [--json]
 
@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm_env.cli.args import int_at_least, positive_float
+from swarm_env.errors import InvalidValueError
 
 __all__ = ["register"]
 
@@ -83,7 +84,9 @@ def _config(args: argparse.Namespace, tracking: bool, base: dict[str, Any] | Non
         if getattr(args, "rates", None) is not None:
             vals = args.rates
             if len(vals) % 2:
-                raise ValueError(f"--rates takes pairs RATE_T RATE_J, got {len(vals)} numbers")
+                raise InvalidValueError(
+                    f"--rates takes pairs RATE_T RATE_J, got {len(vals)} numbers"
+                )
             kwargs["rates"] = tuple(zip(vals[::2], vals[1::2], strict=True))
     if base is not None:
         return cls.from_dict({**base, **kwargs})
@@ -160,9 +163,13 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
     from swarm_env.studies.envelope import run_envelope, run_tracking_envelope
 
     if args.address is not None and not args.ray:
-        raise ValueError(f"--address {args.address} needs --ray")
-    config = _config(args, args.tracking)
+        raise InvalidValueError(f"--address {args.address} needs --ray")
     out = Path(args.out)
+    if args.bench:
+        # a small grid unless asked otherwise: the sweep runs once per worker count
+        args.grid = 4 if args.grid is None else args.grid
+        args.ics = 2 if args.ics is None else args.ics
+    config = _config(args, args.tracking)
     if args.bench:
         bench = _bench_module()
         workers = tuple(args.bench_workers)

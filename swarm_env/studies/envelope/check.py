@@ -32,8 +32,8 @@ __all__ = [
 
 #: Fit (37) and conservative plane (38) of the default sweep (docs/envelope.md);
 #: used by :func:`check_design_point` without a study file.
-DEFAULT_FIT: dict[str, float] = {"c0": 11.5, "c1": 0.87, "c2": -0.78}
-DEFAULT_BOUND: dict[str, float] = {"c0": 16.5, "c1": 0.87, "c2": -0.78}
+DEFAULT_FIT: dict[str, float] = {"c0": 11.938, "c1": 0.8804, "c2": -0.8014}
+DEFAULT_BOUND: dict[str, float] = {"c0": 16.659, "c1": 0.8804, "c2": -0.8014}
 
 #: Fit (40) and its conservative version of the default tracking sweep.
 DEFAULT_TRACKING_FIT: dict[str, float] = {"c0": 13.0, "c1": 0.87, "c2": -0.78, "c3": 0.0, "c4": 0.0}

@@ -16,6 +16,7 @@ from scipy.spatial.distance import pdist
 
 from swarm_env.core.params import SwarmParams
 from swarm_env.core.references import Constant, Reference, Sinusoid
+from swarm_env.errors import InvalidValueError
 from swarm_env.studies.envelope.config import EnvelopeConfig, TrackingConfig
 
 __all__ = [
@@ -74,7 +75,8 @@ def mill_state(
 def initial_condition(config: EnvelopeConfig, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """The study's initial condition number ``seed`` (the same at every grid point)."""
     if config.params.dim != 2:
-        raise ValueError(f"the mill is planar: params.dim must be 2, got {config.params.dim}")
+        dim = config.params.dim
+        raise InvalidValueError(f"the mill is planar: params.dim must be 2, got {dim}")
     return mill_state(
         config.num_members,
         config.ic_temperature,

@@ -71,7 +71,7 @@ def _surface(ax, summary: dict[str, Any], *, fontsize: int = 9) -> None:
     ax.set_xlabel("T", fontsize=fontsize)
     ax.set_ylabel("J", fontsize=fontsize)
     ax.set_zlabel("u_sat_min (N)", fontsize=fontsize)
-    ax.view_init(elev=25, azim=-125)
+    ax.view_init(elev=28, azim=55)
     ax.set_title(
         f"minimum saturation limit; red: fit (37) {fit['c0']:.1f} {fit['c1']:+.2f} T "
         f"{fit['c2']:+.2f} J, R2 {fit['r2']:.3f}",

@@ -23,7 +23,7 @@ from swarm_env.core.model import SwarmModel
 from swarm_env.core.references import Reference
 from swarm_env.core.simulation import SwarmSimulation
 from swarm_env.core.sliding import SlidingController
-from swarm_env.errors import CoincidentMembersError
+from swarm_env.errors import CoincidentMembersError, InvalidValueError
 from swarm_env.studies.envelope.config import EnvelopeConfig
 
 __all__ = ["Snapshot", "Transient", "WindowRun", "WindowLP", "pinv_transient", "qp_window"]
@@ -278,7 +278,7 @@ class WindowLP:
 
     def __init__(self, run: WindowRun) -> None:
         if run.B is None or run.nu is None or run.u is None:
-            raise ValueError("the window was not recorded (record=True)")
+            raise InvalidValueError("the window was not recorded (record=True)")
         self.run = run
         self.values: dict[int, float] = {}
         self.solutions: dict[int, np.ndarray] = {}
