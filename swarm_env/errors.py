@@ -13,6 +13,7 @@ keeps working.
 :class:`StaleResultError`      a saved result was computed with other settings
 :class:`SolverError`           a numerical solver failed where it should not (``RuntimeError``)
 :class:`NotCopyableError`      an object that owns an engine cannot be copied (``TypeError``)
+:class:`DisplayUnavailableError` a GUI was asked for without a display (``RuntimeError``)
 =============================  ================================================
 """
 
@@ -21,6 +22,7 @@ from __future__ import annotations
 __all__ = [
     "CoincidentMembersError",
     "ConfigError",
+    "DisplayUnavailableError",
     "InvalidValueError",
     "NotCopyableError",
     "SolverError",
@@ -61,3 +63,8 @@ class SolverError(SwarmEnvError, RuntimeError):
 class NotCopyableError(SwarmEnvError, TypeError):
     """An object that owns an external resource (a physics client) refuses to be copied;
     the message says why and what to do instead."""
+
+
+class DisplayUnavailableError(SwarmEnvError, RuntimeError):
+    """A GUI window (PyBullet's, ``render_mode="human"``) was asked for where no display
+    can be reached; the message says how to provide one (e.g. ``xvfb-run -a``)."""

@@ -552,3 +552,174 @@ def test_bench_smoke() -> None:
         assert rows[0][key] > 0
     table = format_table(rows)
     assert "pinv" in table and "act/pinv" in table and table.count("\n") >= 3
+
+
+# --------------------------------------------------------------------------- inequality rows
+
+
+def _assert_rows_kkt(B, nu, u, lo, hi, G, h, w) -> None:
+    """KKT of min 1/2 u'Wu s.t. Bu = nu, box, G u <= h, with multipliers found by NNLS."""
+    from scipy.optimize import lsq_linear
+
+    assert np.max(np.abs(B @ u - nu)) <= 1e-6
+    assert np.all(u >= lo) and np.all(u <= hi)
+    gn = np.linalg.norm(G, axis=1)
+    Gn, hn = G / gn[:, None], h / gn
+    assert np.all(Gn @ u <= hn + 1e-8)
+    scale = max(1.0, float(np.max(np.abs(u))))
+    at_hi = u >= hi - 1e-9 * scale
+    at_lo = (u <= lo + 1e-9 * scale) & ~at_hi
+    active = Gn @ u >= hn - 1e-7
+    free = ~(at_hi | at_lo)
+    m, a = B.shape[0], int(active.sum())
+    # W_F u_F = B_F' lam - G_AF' mu with mu >= 0 (lam free)
+    A = np.hstack([B[:, free].T, -Gn[active][:, free].T])
+    lower = np.r_[np.full(m, -np.inf), np.zeros(a)]
+    sol = lsq_linear(A, (w * u)[free], bounds=(lower, np.full(m + a, np.inf)), method="bvls")
+    gs = max(1.0, float(np.max(np.abs(w * u))))
+    assert np.max(np.abs(A @ sol.x - (w * u)[free]), initial=0.0) <= 1e-6 * gs
+    lam, mu = sol.x[:m], sol.x[m:]
+    g = B.T @ lam - Gn[active].T @ mu - w * u
+    assert np.all(g[at_hi] >= -1e-6 * gs) and np.all(g[at_lo] <= 1e-6 * gs)
+
+
+def _rows_problem(rng: np.random.Generator, M: int, r: int):
+    B = _swarm_B(rng, M)
+    k = B.shape[1]
+    nu = rng.normal(size=N + 2)
+    G = rng.normal(size=(r, k)) * (rng.random((r, k)) < 0.4)
+    G[np.abs(G).sum(axis=1) == 0, 0] = 1.0
+    u_p = allocate(B, nu, method="pinv").u
+    # some rows violated by the pinv answer, some not
+    h = G @ u_p - rng.uniform(-0.5, 1.0, r) * np.abs(G @ u_p).max()
+    return B, nu, G, h
+
+
+def test_rows_answers_are_optimal_or_say_why() -> None:
+    from swarm_env.allocation.lp import least_violation
+
+    rng = np.random.default_rng(1)
+    seen = set()
+    for _ in range(80):
+        M = int(rng.integers(2, 12))
+        B, nu, G, h = _rows_problem(rng, M, int(rng.integers(1, 6)))
+        k = B.shape[1]
+        b = min_feasible_bound(B, nu) * rng.uniform(1.05, 3.0)
+        lo, hi = np.full(k, -b), np.full(k, b)
+        res = QPAllocator(*B.shape).solve(B, nu, -b, b, G=G, h=h)
+        seen.add(res.status)
+        assert np.all(np.abs(res.u) <= b)
+        if res.status == "optimal":
+            assert res.feasible and res.inequality_violation <= 1e-8
+            _assert_rows_kkt(B, nu, res.u, lo, hi, G, h, np.ones(k))
+        else:
+            # the box alone allows B u = nu (b above the LP bound): the rows overrode it
+            assert res.status == "overridden" and not res.feasible
+            gn = np.linalg.norm(G, axis=1)
+            least = least_violation(G / gn[:, None], h / gn, lo, hi)[0]
+            assert res.inequality_violation <= least + 1e-8  # rows as satisfied as can be
+    assert seen == {"optimal", "overridden"}
+
+
+def test_inactive_rows_change_nothing() -> None:
+    B, nu = _problem(5, M=8)
+    k = B.shape[1]
+    b = 1.3 * min_feasible_bound(B, nu)
+    plain = QPAllocator(*B.shape).solve(B, nu, -b, b)
+    G = np.eye(k)[:3]
+    h = np.full(3, 10 * b)  # far above anything in the box
+    ruled = QPAllocator(*B.shape).solve(B, nu, -b, b, G=G, h=h)
+    assert ruled.status == plain.status == "optimal"
+    assert np.allclose(ruled.u, plain.u, atol=1e-9)
+    inf_rows = QPAllocator(*B.shape).solve(B, nu, -b, b, G=G, h=np.full(3, np.inf))
+    assert np.array_equal(inf_rows.u, plain.u) and inf_rows.inequality_violation == 0.0
+
+
+def test_rows_win_and_top_priority_rows_stay_exact() -> None:
+    rng = np.random.default_rng(7)
+    B = _swarm_B(rng, 6)
+    k = B.shape[1]
+    nu = rng.normal(size=N + 2)
+    b = 3.0 * min_feasible_bound(B, nu)
+    u_p = allocate(B, nu, method="pinv").u
+    # one row that cuts the pinv answer and every u with B u = nu nearby: the sum of
+    # member 0's force components is capped far below what nu asks of it
+    G = np.zeros((1, k))
+    G[0, :2] = 1.0
+    h = np.array([float(G[0] @ u_p) - 5.0])
+    res = QPAllocator(*B.shape).solve(B, nu, -b, b, G=G, h=h)
+    assert float(G[0] @ res.u) <= h[0] + 1e-9  # the row holds
+    if res.status == "overridden":
+        err = np.abs(B @ res.u - nu)
+        assert np.max(err[N:]) <= 1e-6  # temperature and potential rows exact
+        assert np.max(err[:N]) > 1e-6  # the centre took the shortfall
+    else:  # the row happened to be compatible with B u = nu: then it is the QP optimum
+        assert res.status == "optimal"
+        _assert_rows_kkt(B, nu, res.u, np.full(k, -b), np.full(k, b), G, h, np.ones(k))
+
+
+def test_box_infeasible_with_rows_is_infeasible_not_overridden() -> None:
+    B, nu = _problem(3, M=6)
+    k = B.shape[1]
+    b = 0.5 * min_feasible_bound(B, nu)
+    G = np.zeros((1, k))
+    G[0, 0] = 1.0
+    res = QPAllocator(*B.shape).solve(B, nu, -b, b, G=G, h=np.array([0.0]))
+    assert res.status == "infeasible" and np.all(np.abs(res.u) <= b)
+    assert res.u[0] <= 1e-12
+
+
+def test_warm_working_set_with_rows_matches_cold_solves() -> None:
+    rng = np.random.default_rng(11)
+    B, nu, G, h = _rows_problem(rng, 8, 3)
+    k = B.shape[1]
+    b = 1.5 * min_feasible_bound(B, nu)
+    warm = QPAllocator(*B.shape)
+    methods = []
+    for step in range(30):
+        Bt = B + 0.002 * step * rng.normal(size=B.shape)
+        nut = nu + 0.01 * rng.normal(size=N + 2)
+        hot = warm.solve(Bt, nut, -b, b, G=G, h=h)
+        cold = QPAllocator(*B.shape).solve(Bt, nut, -b, b, G=G, h=h)
+        methods.append(hot.method)
+        assert hot.status == cold.status
+        assert np.allclose(hot.u, cold.u, atol=1e-7)
+        if hot.status == "optimal":
+            _assert_rows_kkt(Bt, nut, hot.u, np.full(k, -b), np.full(k, b), G, h, np.ones(k))
+    assert "working_set" in methods  # the previous active set was reused
+
+
+def test_allocator_copies_and_pickles_give_the_same_forces() -> None:
+    import copy
+    import pickle
+
+    rng = np.random.default_rng(3)
+    B, nu, G, h = _rows_problem(rng, 6, 2)
+    b = 1.4 * min_feasible_bound(B, nu)
+    qp = QPAllocator(*B.shape)
+    qp.solve(B, nu, -b, b)  # sets OSQP up
+    twin, thawed = copy.deepcopy(qp), pickle.loads(pickle.dumps(qp))
+    for step in range(10):
+        Bt = B + 0.003 * step
+        for rows in ({}, {"G": G, "h": h}):
+            a, c, d = (q.solve(Bt, nu, -b, b, **rows) for q in (qp, twin, thawed))
+            assert a.status == c.status == d.status
+            assert np.array_equal(a.u, c.u) and np.array_equal(a.u, d.u)
+
+
+@pytest.mark.parametrize(
+    ("G", "h", "match"),
+    [
+        (np.ones((2, 5)), np.ones(2), r"G must have shape \(r, k\) = \(r, 6\)"),
+        (np.ones((2, 6)), np.ones(3), "h shape"),
+        (np.full((1, 6), np.nan), np.ones(1), "G must be finite"),
+        (np.ones((1, 6)), np.array([np.nan]), "h must not contain NaN"),
+        (np.ones((1, 6)), None, "both G and h"),
+    ],
+)
+def test_bad_rows_raise(G, h, match) -> None:
+    B, nu = _good()
+    with pytest.raises(ValueError, match=match):
+        allocate(B, nu, lower=-1.0, upper=1.0, G=G, h=h)
+    with pytest.raises(ValueError, match="pinv"):
+        allocate(B, nu, method="pinv", G=np.ones((1, 6)), h=np.ones(1))

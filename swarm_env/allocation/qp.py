@@ -458,7 +458,9 @@ def _normalised_rows(rows: tuple[np.ndarray, np.ndarray] | None):
     if rows is None:
         return None
     G, h = rows
-    norms = np.sqrt(np.einsum("ij,ij->i", G, G))
+    norms = np.sqrt((G * G).sum(axis=1))
+    if norms.min() > 1e-12 * max(1.0, norms.max()):
+        return G / norms[:, None], h / norms
     zero = norms <= 1e-12 * max(1.0, float(norms.max()))
     keep = ~zero | (h < 0)
     if not keep.any():

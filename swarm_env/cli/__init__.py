@@ -2,6 +2,7 @@
 
     energetic-swarm run regulation --out DIR      # Fig. 2
     energetic-swarm run wmr-circle --out DIR      # Figs. 3-4 with PyBullet robots and video
+    energetic-swarm seeds wmr-circle --seeds 0-99 --out DIR   # distribution over seeds
     energetic-swarm bench [allocation|model|robots|env|all]
     energetic-swarm envelope | envelope-check             # Fig. 1, fits (37)/(40)
     energetic-swarm train | compare | grid | sbs-video    # RL baselines
@@ -55,35 +56,31 @@ def _cmd_run(args: argparse.Namespace) -> int:
             "wall_time_s",
         )
     else:
-        from swarm_env.scenarios.wmr_circle import WmrConfig
         from swarm_env.studies.wmr_circle import run_wmr_circle
 
-        kwargs = {"seed": args.seed}
-        if args.duration is not None:
-            kwargs["duration"] = args.duration
-        if args.members is not None:
-            kwargs["num_members"] = args.members
         video = None if args.no_video else args.video_format
         result = run_wmr_circle(
-            WmrConfig(**kwargs),
+            _wmr_config(args),
             args.out,
             video=video,
             width=args.width,
             height=args.height,
             fps=args.fps,
+            camera=args.camera,
             progress=not args.quiet,
         )
         keys = (
             "center_rmse_steady",
-            "max_abs_u_steady",
-            "max_abs_u",
-            "allocation_infeasible_steps",
             "temperature_steady_error",
             "potential_steady_error",
             "robot_tracking_rmse",
             "robot_tracking_max",
             "min_robot_distance",
             "robot_collisions",
+            "max_abs_u_transient",
+            "max_abs_u_steady",
+            "allocation_infeasible_steps",
+            "allocation_overridden_steps",
             "wheel_saturation_steps",
             "realtime_factor",
             "video",
@@ -93,6 +90,88 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for name, path in result.files.items():
         print(f"wrote {name}: {path}")
     return 0
+
+
+def _loop_settings(args: argparse.Namespace) -> dict:
+    """The two-loop options given on the command line (only those given)."""
+    names = {"window": "window", "kp": "kp", "kd": "kd", "tracker_hz": "tracker_hz"}
+    return {
+        key: getattr(args, attr) for key, attr in names.items() if getattr(args, attr) is not None
+    }
+
+
+def _wmr_config(args: argparse.Namespace):
+    from dataclasses import replace
+
+    from swarm_env.robots.two_loop import TwoLoopConfig
+    from swarm_env.scenarios.wmr_circle import WmrConfig
+
+    kwargs = {"seed": args.seed, "loop": replace(TwoLoopConfig(), **_loop_settings(args))}
+    if args.duration is not None:
+        kwargs["duration"] = args.duration
+    if args.members is not None:
+        kwargs["num_members"] = args.members
+    if args.allocation == "plain":
+        kwargs["safety"] = None
+    return WmrConfig(**kwargs)
+
+
+def _cmd_seeds(args: argparse.Namespace) -> int:
+    from swarm_env.studies.seeds import parse_seeds, run_seeds
+
+    settings = _loop_settings(args)
+    if args.duration is not None:
+        settings["duration"] = args.duration
+    if args.allocation != "safe":
+        settings["allocation"] = args.allocation
+    sweep = run_seeds(
+        args.scenario,
+        parse_seeds(args.seeds),
+        args.out,
+        settings=settings,
+        workers=args.workers,
+        ray=args.ray,
+        address=args.address,
+        progress=not args.quiet,
+    )
+    report = sweep.report
+    print(
+        f"{len(report.done)} seeds run, {len(report.skipped)} loaded, "
+        f"{len(report.failed)} failed ({report.wall_time_s:.0f} s)"
+    )
+    if sweep.files:
+        print(Path(sweep.files["summary_md"]).read_text())
+        for name, path in sweep.files.items():
+            print(f"wrote {name}: {path}")
+    for key, err in report.errors.items():
+        print(f"failed {key}: {err}", file=sys.stderr)
+    return 0 if report.ok else 1
+
+
+def _add_loop_options(parser: argparse.ArgumentParser) -> None:
+    """Options of the two-loop scheme and the allocation (wmr-circle)."""
+    parser.add_argument(
+        "--window",
+        type=_positive_float,
+        default=None,
+        help="T_swarm, s: the model runs ahead of the robots this long (a whole number of "
+        "control periods; default 0.1)",
+    )
+    parser.add_argument("--kp", type=_positive_float, default=None, help="DFL gain Kp, 1/s^2")
+    parser.add_argument("--kd", type=_positive_float, default=None, help="DFL gain Kd, 1/s")
+    parser.add_argument(
+        "--tracker-hz",
+        type=int_at_least(1),
+        default=None,
+        help="DFL tracker rate, Hz (a multiple of 60 dividing 240; default 240)",
+    )
+    parser.add_argument(
+        "--allocation",
+        choices=("safe", "plain"),
+        default="safe",
+        help="safe: pairwise barriers and acceleration limits in the QP (default); "
+        "plain: the paper's bounded allocation (33) alone",
+    )
 
 
 def _benchmarks_module():
@@ -136,8 +215,29 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--width", type=int, default=480)
     run.add_argument("--height", type=int, default=360)
     run.add_argument("--fps", type=int, default=25, help="video frames per simulated second")
+    run.add_argument(
+        "--camera",
+        choices=("follow", "overview"),
+        default="follow",
+        help="video camera: oblique view following the swarm, or top-down overview",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_loop_options(run)
     run.set_defaults(func=_cmd_run)
+
+    seeds = sub.add_parser(
+        "seeds", help="run a scenario over a seed range (resumable) and summarise the metrics"
+    )
+    seeds.add_argument("scenario", choices=("wmr-circle",))
+    seeds.add_argument("--seeds", default="0-99", help="e.g. 0-99 or 0-9,20 (default 0-99)")
+    seeds.add_argument("--out", required=True, help="sweep folder (created; resumes if present)")
+    seeds.add_argument("--duration", type=_positive_float, default=None, help="simulated seconds")
+    seeds.add_argument("--workers", type=int_at_least(1), default=None, help="processes")
+    seeds.add_argument("--ray", action="store_true", help="run on Ray instead of processes")
+    seeds.add_argument("--address", default=None, help="Ray cluster address (with --ray)")
+    seeds.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_loop_options(seeds)
+    seeds.set_defaults(func=_cmd_seeds)
 
     bench = sub.add_parser("bench", help="speed benchmarks, ratios measured in one run")
     bench.add_argument(

@@ -36,6 +36,7 @@ allocation (:mod:`swarm_env.allocation`) sees only bounds and rows.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -138,6 +139,12 @@ def acceleration_bounds(
     return new_lo, new_hi
 
 
+@functools.lru_cache(maxsize=16)
+def _pairs(m: int) -> tuple[np.ndarray, np.ndarray]:
+    i, j = np.triu_indices(m, 1)
+    return i, j
+
+
 def barrier_rows(
     x: np.ndarray,
     v: np.ndarray,
@@ -166,32 +173,35 @@ def barrier_rows(
         when no pair can be brought to violate its barrier.
     """
     m, n = x.shape
-    i, j = np.triu_indices(m, 1)
-    dx = x[i] - x[j]
-    dv = v[i] - v[j]
-    r2 = np.einsum("pk,pk->p", dx, dx)
+    i, j = _pairs(m)
+    state = np.concatenate([x, v, a_free], axis=1)
+    diff = (state[i] - state[j]).reshape(-1, 3, n)  # (pairs, [dx, dv, da], n)
+    dx = diff[:, 0]
+    dots = np.einsum("pk,pqk->pq", dx, diff)  # dx.dx, dx.dv, dx.da
+    dvdv = np.einsum("pk,pk->p", diff[:, 1], diff[:, 1])
+    r2 = dots[:, 0]
     r = np.sqrt(r2)
-    nrm = dx / r[:, None]
     alpha = config.rate
-    rhs = (
-        np.einsum("pk,pk->p", dv, dv)
-        + np.einsum("pk,pk->p", dx, a_free[i] - a_free[j])
-        + 2.0 * alpha * np.einsum("pk,pk->p", dx, dv)
-        + 0.5 * alpha**2 * (r2 - config.distance**2)
-    ) / r
-    ci = -gain[i][:, None] * nrm  # coefficients on u_i (n of them) and u_j
-    cj = gain[j][:, None] * nrm
-    lo2 = lo.reshape(m, n)
-    hi2 = hi.reshape(m, n)
-    with np.errstate(invalid="ignore"):  # 0 * inf for a zero coefficient: no reach
-        reach = np.nan_to_num(np.maximum(ci * lo2[i], ci * hi2[i]), nan=0.0).sum(axis=1)
-        reach += np.nan_to_num(np.maximum(cj * lo2[j], cj * hi2[j]), nan=0.0).sum(axis=1)
-    keep = np.flatnonzero(reach > rhs)
+    rhs = dvdv + dots[:, 2] + 2.0 * alpha * dots[:, 1]
+    rhs += 0.5 * alpha**2 * (r2 - config.distance**2)
+    rhs /= r
+    nrm = dx / r[:, None]
+    # Largest value of the row's left side over the box, sum_k max(c_k lo_k, c_k hi_k),
+    # written as c . mid + |c| . half with the box's centre and half-widths.
+    lo2, hi2 = lo.reshape(m, n), hi.reshape(m, n)
+    if np.isfinite(lo2).all() and np.isfinite(hi2).all():
+        gm = gain[:, None] * (0.5 * (lo2 + hi2))
+        gh = gain[:, None] * (0.5 * (hi2 - lo2))
+        reach = np.einsum("pk,pk->p", nrm, gm[j] - gm[i])
+        reach += np.einsum("pk,pk->p", np.abs(nrm), gh[i] + gh[j])
+        keep = np.flatnonzero(reach > rhs)
+    else:  # an unbounded force can violate any row with a nonzero coefficient
+        keep = np.arange(i.size)
     if keep.size == 0:
         return None
-    G = np.zeros((keep.size, m * n))
-    rows = np.arange(keep.size)[:, None]
-    cols = np.arange(n)[None, :]
-    G[rows, n * i[keep][:, None] + cols] = ci[keep]
-    G[rows, n * j[keep][:, None] + cols] = cj[keep]
-    return G, rhs[keep], np.stack([i[keep], j[keep]], axis=1)
+    ik, jk = i[keep], j[keep]
+    G = np.zeros((keep.size, m, n))
+    rows = np.arange(keep.size)
+    G[rows, ik] = -gain[ik][:, None] * nrm[keep]
+    G[rows, jk] = gain[jk][:, None] * nrm[keep]
+    return G.reshape(keep.size, m * n), rhs[keep], np.stack([ik, jk], axis=1)

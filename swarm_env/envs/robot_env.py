@@ -2,20 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
+import time
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from swarm_env.core.references import Reference
+from swarm_env.core.safety import SafetyConfig
 from swarm_env.envs.base import SwarmEnvBase
-from swarm_env.envs.spec import PlantStep
+from swarm_env.envs.spec import CONTROL_HZ, RENDER_MODES, PlantStep
 from swarm_env.envs.tasks import circle_task
 from swarm_env.robots.model import RobotModel
 from swarm_env.robots.two_loop import TwoLoop
 from swarm_env.robots.world import RobotWorld
-from swarm_env.scenarios.wmr_circle import WmrConfig, build_two_loop
-from swarm_env.validation import check_options, positive_int
+from swarm_env.scenarios.wmr_circle import DEFAULT_SAFETY, WmrConfig, build_two_loop
+from swarm_env.validation import check_options, choice, positive_int
 
 __all__ = ["EnergeticSwarmEnv"]
 
@@ -28,8 +31,15 @@ _MAKE_OPTIONS = (
     "arena_radius",
     "width",
     "height",
+    "camera",
     "config",
+    "window",
+    "kp",
+    "kd",
+    "tracker_hz",
+    "safety",
 )
+_CAMERAS = ("follow", "overview")
 
 
 class EnergeticSwarmEnv(SwarmEnvBase):
@@ -42,13 +52,13 @@ class EnergeticSwarmEnv(SwarmEnvBase):
     follow (5 cos t, 5 sin t) m while every member feels d_i = 2 sin t N along x, with
     temperature T_des = 1 and potential J_des = 30. The agent drives the *virtual
     input* nu = (nu_c, nu_T, nu_J) of the swarm layer. One env step is one control tick
-    (1/60 s) of the two-loop scheme (``build_two_loop(WmrConfig())``,
-    :meth:`TwoLoop.tick`): the action's nu is held for that control period; the QP
-    allocation (``B u = nu``, |u| <= 25 N before 5 s and 17 N after) gives the member
-    forces, the swarm model plans the members' path over the tick, the DFL tracker
-    drives the robots' wheels along it through four 240 Hz physics steps, and the
-    members are re-initialised from the robots. Observations, rewards and termination
-    are computed from the robots' state.
+    (1/60 s) of the two-loop scheme (:class:`~swarm_env.robots.two_loop.TwoLoop`): the
+    action's nu goes to the allocation (|u| <= 25 N before 5 s, 17 N after; with the
+    default ``safety`` also pairwise collision barriers and acceleration limits), the
+    swarm model advances one tick, and the DFL tracker drives the wheels along the
+    members' planned path at 240 Hz. Every ``window`` seconds (default 0.1 s, six
+    steps) the model's members are re-initialised from the robots; in between the model
+    runs ahead of them.
 
     ## Action space
 
@@ -61,107 +71,88 @@ class EnergeticSwarmEnv(SwarmEnvBase):
     | 2     | temperature rate nu_T, 1/s                      | 10      |
     | 3     | potential second derivative nu_J, m^2/s^2       | 120     |
 
-    The scales are the largest |nu| per channel that the expert (the sliding
-    controller) asked over ten 30 s episodes (seeds 0-9), (10.97, 9.14, 8.30, 106),
-    rounded up, one scale for both center axes
-    (``benchmarks.envs.expert_nu_percentiles``). The 99.5th percentile (9.32,
-    6.76, 4.78, 86.3) was tried first: clipping the rare peaks (close passes) degraded
-    the expert's T regulation, see :data:`swarm_env.envs.tasks.CIRCLE_ACTION_SCALE`.
-    ``action_mode="residual"``:
-    nu = nu_sliding(state) + ``residual_scale`` * s * a, nu_sliding being the
-    scenario's sliding controller at the current state: zero action reproduces the
-    ``wmr-circle`` run tick for tick. ``residual_scale`` defaults to 0.25.
+    See :data:`swarm_env.envs.tasks.CIRCLE_ACTION_SCALE` for how the scales were
+    measured. ``action_mode="residual"``: nu = nu_sliding(state) + ``residual_scale`` * s
+    * a, nu_sliding being the scenario's sliding controller at the current state: zero
+    action reproduces the ``wmr-circle`` run tick for tick.
 
     ## Observation space
 
-    ``Box(-10, 10, (39,), float32)``; each entry scaled as listed, non-finite values
-    replaced (NaN -> 0, +-inf -> +-10), then clipped to [-10, 10]. Names:
-    :attr:`observation_names`. M = 6 robots, n = 2.
-
-    | index  | quantity                                       | unit    | divided by |
-    |--------|------------------------------------------------|---------|------------|
-    | 0, 1   | center error xbar - xbar_des (robots' center)   | m       | 1 m        |
-    | 2, 3   | its rate vbar - xbar_des'                      | m/s     | 1 m/s      |
-    | 4      | T - T_des                                      | -       | 1 (T_des*) |
-    | 5      | J - J_des                                      | m^2     | 30 (J_des*)|
-    | 6      | J' - J_des'                                    | m^2/s   | 30         |
-    | 7, 8   | xbar_des'' (reference center acceleration)     | m/s^2   | 12         |
-    | 9      | T_des' (0)                                     | 1/s     | 10         |
-    | 10     | J_des'' (0)                                    | m^2/s^2 | 120        |
-    | 11, 12 | cos t, sin t (phase of the circle)             | -       | -          |
-    | 13     | t / 30 s (time in episode)                     | -       | -          |
-    | 14     | bound in force: 10 N / U(t)                    | -       | -          |
-    | 15-26  | robot positions relative to the center, (x, y) per robot | m | L = 3.16 m |
-    | 27-38  | robot velocities relative to the bulk, (x, y) per robot | m/s | V = 1.41 m/s |
-
-    ``L = sqrt(2 J_des* / M)``, ``V = sqrt(2 T_des*)``: the rms distance and relative
-    speed at the targets. All scales are fixed at construction from the default
-    targets T_des* = 1, J_des* = 30 (also when a reset option changes this episode's).
-    Outputs (center, T, J, J') are those of the swarm model at the robots' positions
-    and velocities, the state the next tick starts from.
+    :mod:`swarm_env.envs.observation` (shared with the point-mass env). The state it
+    describes is the one the next control tick acts on: the robots' positions and
+    velocities when a window starts, the swarm model's members (running ahead of the
+    robots) inside a window. The robots' own measurements are in ``info``.
 
     ## Rewards
 
-    At the state reached by the step, with the member forces u (12 values, N) that the
-    allocation gave for it::
-
-        r = - w_center |xbar - xbar_des|^2 - w_temperature (T - T_des)^2
-            - w_potential ((J - J_des) / J_des)^2 - w_effort sum_k u_k^2
-            - w_saturation [max|u| = U(t)] - w_infeasible [B u != nu]
-            - w_termination [terminated]
-
-    Defaults (``reward_weights`` overrides any): center 1 (1/m^2), temperature 1,
-    potential 1, effort 1e-4 (1/N^2), saturation 0.1, infeasible 1, termination 100.
-    Each term is in ``info["reward_terms"]``; they sum to the reward exactly.
+    :class:`~swarm_env.envs.base.SwarmEnvBase`; each term is in ``info["reward_terms"]``
+    and they sum to the reward.
 
     ## Starting state
 
     ``reset(seed=s)`` draws ``WmrConfig(seed=s).initial_state(np.random.default_rng(s))``
     exactly (as ``run_wmr_circle``) from ``self.np_random``: positions uniform within
     3 m of (5, 0) at least 1 m apart, velocities (0, 5) + N(0, 1) m/s; robots start
-    rolling with their members. Every reset builds a fresh :class:`RobotWorld`
-    (25-40 ms, most of it connecting the physics client): re-placing the bodies
-    of a stepped world leaves solver state behind and the episode then differs from a
-    fresh one by ~2 cm after 300 ticks. Options (``reset(options=...)``, this
-    episode only; unknown keys raise ``TypeError`` listing the valid ones): ``x``,
-    ``v`` ((6, 2) arrays, m and m/s; speeds must be within the wheel limit),
-    ``temperature_target``, ``potential_target`` (T_des, J_des > 0).
+    rolling with their members. The physics world is built once and returned to its
+    initial engine state at every reset (:meth:`RobotWorld.restart`), so an episode steps
+    exactly like one in a new env. Options (``reset(options=...)``): ``x``, ``v``,
+    ``temperature_target``, ``potential_target``.
 
     ## Episode end
 
-    Terminated when two robots come closer than 2 x body radius (center distance,
-    0.5 m with the packaged robot), a robot is farther than ``arena_radius``
-    (default 20 m) from the desired center, the state becomes non-finite, or two
-    members coincide (``CoincidentMembersError`` is caught). ``info["termination"]``
-    names the cause. Truncated by the registered ``TimeLimit`` after 1800 steps (30 s).
+    Terminated when two members come closer than 2 x body radius (0.5 m with the
+    packaged robot), a member is farther than ``arena_radius`` (default 20 m) from the
+    desired center, the state becomes non-finite, or two members coincide.
+    ``info["termination"]`` names the cause; ``info["robot_collision"]`` reports robots
+    (not members) closer than 0.5 m at any tracker step of the tick. Truncated by the
+    registered ``TimeLimit`` after 1800 steps (30 s).
 
     ## Info
 
-    Every step: ``t`` (s), ``temperature``, ``potential``, ``center_error`` (m),
-    ``min_distance`` (m, closest robot pair), ``bound`` (N), ``nu``,
-    ``allocation_status``, ``feasible``, ``allocation_residual``,
-    ``min_feasible_bound`` (N, only with ``compute_min_bound=True``: the LP costs
-    about 3 ms, else ``None``), ``max_abs_u`` (N), ``u_effort`` (sum u^2, N^2),
-    ``saturated``, ``infeasible``, ``collision``, ``escaped``, ``termination``,
-    ``robot_tracking_error`` (m, largest robot-member distance at the tick's end),
-    ``wheel_saturated`` (any wheel at its speed limit), ``reward_terms``.
+    Besides the base entries: ``robot_tracking_error`` (m, largest robot-to-planned-path
+    distance over the tick's tracker steps), ``robot_min_distance`` (m, closest robot
+    pair over the tick), ``robot_collision``, ``wheel_saturated`` (any wheel at its speed
+    limit), ``window_start`` (the model was re-initialised from the robots at this
+    tick), ``safety_rows`` (barrier rows the allocation considered).
 
     ## Arguments
 
     ``gymnasium.make("EnergeticSwarm-v0", render_mode=None, action_mode="virtual",
     residual_scale=0.25, compute_min_bound=False, reward_weights=None,
-    arena_radius=20.0, width=320, height=240, config=None)``. ``config`` is a
-    :class:`~swarm_env.scenarios.wmr_circle.WmrConfig` (default ``WmrConfig()``; its seed
-    and duration are not used). ``render_mode="rgb_array"`` renders the robots with TinyRenderer
-    (:func:`swarm_env.output.render.render_frame`, about 20 ms at 320 x 240) with the desired
-    path (grey), the desired center (white dot) and the robots' center with its recent
-    path (black). Unknown keywords raise ``TypeError`` listing the valid ones; invalid
-    values raise ``ValueError`` naming the argument.
+    arena_radius=20.0, width=320, height=240, camera="follow", config=None,
+    window=None, kp=None, kd=None, tracker_hz=None, safety=None)``.
+
+    * ``config``: a :class:`~swarm_env.scenarios.wmr_circle.WmrConfig` (default
+      ``WmrConfig()``; its seed and duration are not used).
+    * ``window`` (s), ``kp``, ``kd``, ``tracker_hz`` override ``config.loop``
+      (:class:`~swarm_env.robots.two_loop.TwoLoopConfig`: a window that is not a whole
+      number of control periods or a non-positive gain raises ``ValueError``).
+    * ``safety``: True for the default barriers and limits
+      (:data:`~swarm_env.scenarios.wmr_circle.DEFAULT_SAFETY`), False for the paper's
+      plain allocation, or a :class:`~swarm_env.core.safety.SafetyConfig`; None keeps
+      ``config.safety``.
+    * ``render_mode="rgb_array"``: :meth:`render` returns a TinyRenderer frame of
+      ``width`` x ``height`` through the ``camera`` preset (``"follow"``: an oblique
+      view following the swarm; ``"overview"``: top-down over the whole path), with the
+      desired path, the robots' trails, the desired center (white) and the robots'
+      center (black). ``render_mode="human"`` opens PyBullet's GUI window (needs a
+      display, e.g. ``xvfb-run``), steps in real time and points the GUI camera at the
+      swarm; :meth:`render` then returns None.
+
+    Unknown keywords raise ``TypeError`` listing the valid ones.
+
+    ## Copies
+
+    ``copy.deepcopy(env)`` and ``pickle`` give an env with its own physics world, restored
+    from the original's full engine state: it steps exactly like the original. A
+    ``render_mode="human"`` env refuses (``TypeError``): PyBullet allows one GUI window.
 
     ## Version history
 
     * v0: initial version.
     """
+
+    metadata = {"render_modes": [*RENDER_MODES, "human"], "render_fps": CONTROL_HZ}
 
     def __init__(
         self,
@@ -174,7 +165,13 @@ class EnergeticSwarmEnv(SwarmEnvBase):
         arena_radius: float = 20.0,
         width: int = 320,
         height: int = 240,
+        camera: str = "follow",
         config: WmrConfig | None = None,
+        window: float | None = None,
+        kp: float | None = None,
+        kd: float | None = None,
+        tracker_hz: int | None = None,
+        safety: bool | SafetyConfig | None = None,
         **unknown: Any,
     ) -> None:
         check_options("make", unknown, _MAKE_OPTIONS)
@@ -182,11 +179,13 @@ class EnergeticSwarmEnv(SwarmEnvBase):
             config = WmrConfig()
         elif not isinstance(config, WmrConfig):
             raise ValueError(f"config must be a WmrConfig, got {type(config).__name__}")
-        self.config = config
+        self.config = _configure(config, window, kp, kd, tracker_hz, safety)
         self.robot = RobotModel.from_urdf()
+        if render_mode is not None:
+            choice("render_mode", render_mode, self.metadata["render_modes"])
         super().__init__(
-            circle_task(config),
-            render_mode=render_mode,
+            circle_task(self.config),
+            render_mode=None if render_mode == "human" else render_mode,
             action_mode=action_mode,
             residual_scale=residual_scale,
             compute_min_bound=compute_min_bound,
@@ -194,17 +193,20 @@ class EnergeticSwarmEnv(SwarmEnvBase):
             arena_radius=arena_radius,
             collision_distance=2.0 * self.robot.body_radius,
         )
+        self.render_mode = render_mode
         self.width = positive_int("width", width, 16)
         self.height = positive_int("height", height, 16)
+        self.camera = choice("camera", camera, _CAMERAS)
+        self._world: RobotWorld | None = None
         self._loop: TwoLoop | None = None
-        self._stepped = False  # whether the current world has been stepped
-        self._camera = None
+        self._tails: list[np.ndarray] = []
+        self._wall: float | None = None  # wall clock of the last human-mode frame
 
     @property
     def client_id(self) -> int | None:
         """PyBullet client id of the current world (None before reset / after close)."""
-        loop = self._loop
-        return None if loop is None or loop.world.closed else loop.world.client_id
+        world = self._world
+        return None if world is None or world.closed else world.client_id
 
     @property
     def loop(self) -> TwoLoop | None:
@@ -214,12 +216,17 @@ class EnergeticSwarmEnv(SwarmEnvBase):
     # ------------------------------------------------------------------ plant
     def _plant_reset(self, x: np.ndarray, v: np.ndarray, reference: Reference) -> None:
         cfg = self.config
-        if self._loop is not None and self._stepped:
-            self._loop.world.close()
-            self._loop = None
-        world = self._loop.world if self._loop is not None else None
+        world = self._world
         if world is None or world.closed:
-            world = RobotWorld(cfg.num_members, physics_hz=cfg.loop.physics_hz, robot=self.robot)
+            world = RobotWorld(
+                cfg.num_members,
+                physics_hz=cfg.loop.physics_hz,
+                robot=self.robot,
+                gui=self.render_mode == "human",
+            )
+            self._world = world
+        else:
+            world.restart()  # exactly a new world's engine state, same client
         try:
             # fresh swarm simulation, allocator and tracker every episode: nothing carries over
             loop = build_two_loop(cfg, world=world)
@@ -229,57 +236,120 @@ class EnergeticSwarmEnv(SwarmEnvBase):
             loop.reset(x, v)
         except BaseException:
             world.close()
-            self._loop = None
+            self._world = self._loop = None
             raise
         self._loop = loop
-        self._stepped = False
+        self._tails = []
+        self._wall = None
 
     def _plant_step(self) -> PlantStep:
         loop = self._loop
         assert loop is not None
-        self._stepped = True
         tick = loop.tick()
         rec = tick.step
+        pos = tick.robot_positions
+        diff = pos[:, :, None, :] - pos[:, None, :, :]
+        d = np.sqrt(np.einsum("sijk,sijk->sij", diff, diff))
+        n = pos.shape[1]
+        d[:, np.arange(n), np.arange(n)] = np.inf
+        closest = float(d.min())
         extra = {
-            "robot_tracking_error": float(tick.tracking_error.max()),
+            "robot_tracking_error": float(tick.tracking_errors.max()),
+            "robot_min_distance": closest,
+            "robot_collision": closest < self.collision_distance,
             "wheel_saturated": bool(tick.wheel_saturated.any()),
+            "window_start": bool(tick.window_start),
+            "safety_rows": int(rec.safety_rows),
         }
         return PlantStep(
             rec.u, rec.control.nu, rec.allocation, rec.bound, rec.evaluation.effectiveness, extra
         )
 
     def _failed_extra(self) -> dict[str, Any]:
-        return {"robot_tracking_error": 0.0, "wheel_saturated": False}
+        return {
+            "robot_tracking_error": 0.0,
+            "robot_min_distance": float("inf"),
+            "robot_collision": False,
+            "wheel_saturated": False,
+            "window_start": False,
+            "safety_rows": 0,
+        }
 
     def _plant_state(self) -> tuple[np.ndarray, np.ndarray, float]:
         loop = self._loop
         assert loop is not None
-        st = loop.robot_state
-        return st.position, st.velocity, loop.sim.t
+        x, v = loop.next_state()
+        return x.copy(), v.copy(), loop.sim.t
 
     def _plant_close(self) -> None:
-        if self._loop is not None:
-            self._loop.world.close()
-            self._loop = None
+        if self._world is not None:
+            self._world.close()
+        self._world = self._loop = None
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start an episode; see the class docstring."""
+        out = super().reset(seed=seed, options=options)
+        if self.render_mode == "human":
+            self._render_human()
+        return out
+
+    def step(self, action: Any):
+        """Advance one control tick (1/60 s); see the class docstring."""
+        out = super().step(action)
+        if self.render_mode == "human" and self._loop is not None:
+            self._render_human()
+        return out
 
     # ------------------------------------------------------------------ render
-    def _render_frame(self) -> np.ndarray:
-        from swarm_env.output.render import Camera, render_frame
+    def _render_human(self, pace: bool = True) -> None:
+        """Point the GUI camera at the swarm and keep real time (``render_mode="human"``)."""
+        loop = self._loop
+        assert loop is not None
+        center = loop.robot_state.position.mean(axis=0)
+        if self.camera == "overview":
+            loop.world.follow_camera((0.0, 0.0), distance=22.0, yaw=90.0, pitch=-89.0)
+        else:
+            loop.world.follow_camera(center, distance=12.0, yaw=90.0, pitch=-35.0)
+        if not pace:
+            return
+        now = time.perf_counter()
+        if self._wall is not None:
+            lag = self.dt - (now - self._wall)
+            if lag > 0:
+                time.sleep(lag)
+        self._wall = time.perf_counter()
+
+    def _render_frame(self) -> np.ndarray | None:
+        from swarm_env.output.render import camera_preset, render_frame
 
         if self._loop is None:
             raise RuntimeError("the environment is closed")
-        if self._camera is None:
-            self._camera = Camera.framing(
-                (0.0, 0.0), self.task.view_radius, width=self.width, height=self.height
-            )
+        if self.render_mode == "human":
+            self._render_human(pace=False)
+            return None
         assert self._ev is not None and self._ref is not None
         out = self._ev.outputs
+        robots = self._loop.robot_state.position
+        center = robots.mean(axis=0)
+        self._tails = (self._tails + [robots])[-90:]  # the robots' last 1.5 s of frames
+        cam = camera_preset(
+            self.camera,
+            center=center,
+            view_radius=self.task.view_radius,
+            width=self.width,
+            height=self.height,
+        )
         paths: list = [(self.task.path, (150, 150, 150), 3)]
         if len(self._trail) >= 2:
             paths.append((np.array(self._trail)[:, :2], (0, 0, 0)))
+        if len(self._tails) >= 2:
+            tails = np.array(self._tails)
+            colors = self._loop.world.robot_colors
+            paths += [(tails[:, i], colors[i], 3) for i in range(len(colors))]
         return render_frame(
             self._loop.world,
-            self._camera,
+            cam,
             overlay={
                 "t": f"{self._t:5.2f} s",
                 "T": f"{out.temperature:6.3f}",
@@ -291,3 +361,32 @@ class EnergeticSwarmEnv(SwarmEnvBase):
 
     def __repr__(self) -> str:
         return f"EnergeticSwarmEnv(action_mode={self.action_mode!r})"
+
+
+def _configure(
+    config: WmrConfig,
+    window: float | None,
+    kp: float | None,
+    kd: float | None,
+    tracker_hz: int | None,
+    safety: bool | SafetyConfig | None,
+) -> WmrConfig:
+    """``config`` with the keyword overrides of the env applied (validated)."""
+    loop = {
+        k: v
+        for k, v in (("window", window), ("kp", kp), ("kd", kd), ("tracker_hz", tracker_hz))
+        if v is not None
+    }
+    changes: dict[str, Any] = {}
+    if loop:
+        changes["loop"] = dataclasses.replace(config.loop, **loop)
+    if safety is not None:
+        if isinstance(safety, (bool, np.bool_)):
+            changes["safety"] = DEFAULT_SAFETY if safety else None
+        elif isinstance(safety, SafetyConfig):
+            changes["safety"] = safety
+        else:
+            raise ValueError(
+                f"safety must be True, False, a SafetyConfig or None, got {safety!r}"
+            )
+    return dataclasses.replace(config, **changes) if changes else config

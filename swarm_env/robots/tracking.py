@@ -132,6 +132,7 @@ class DFLTracker:
         dt: float,
         velocity: ArrayLike | None = None,
         speed: ArrayLike | None = None,
+        slip: float = 0.0,
     ) -> tuple[FloatArray, FloatArray]:
         """One control step: forward speed and yaw rate to apply for the next ``dt``.
 
@@ -151,11 +152,17 @@ class DFLTracker:
             Measured planar velocity to use for ``p'`` in the damping term. ``None`` (the
             default, as in the law) uses the model velocity ``xi (cos th, sin th)``.
         speed : (N,) array, m/s, optional
-            Measured forward speed. When given, ``xi`` is re-synchronised to it before
-            the law is evaluated. On a real (or simulated) robot the wheels lag and slip,
-            so an ``xi`` integrated open-loop drifts away from the robot's true speed and
-            the linearisation no longer cancels the true dynamics; measuring it keeps the
-            dynamic extension's state honest. ``None`` keeps the ideal law.
+            Measured forward speed. When given, ``xi`` (the commanded wheel-rim speed) is
+            kept within ``slip`` of it before the law is evaluated. On a real (or
+            simulated) robot the tyres need some slip to pass force, and a wheel commanded
+            far above the body's speed spins: an ``xi`` integrated open-loop then runs
+            away from the robot's true speed (wheelspin) and the linearisation no longer
+            cancels the true dynamics. ``None`` keeps the ideal law.
+        slip : float, m/s
+            Largest allowed ``|xi - speed|`` (>= 0). With 0, ``xi`` is reset to the
+            measured speed at every call; at a high call rate that throws away the slip
+            the tyres need, so the robot falls short of every commanded acceleration
+            (``docs/robots.md`` measures it).
 
         Returns
         -------
@@ -179,11 +186,12 @@ class DFLTracker:
         vd = finite_array("ref_vel", ref_vel, (n, 2))
         ad = finite_array("ref_acc", ref_acc, (n, 2))
         step = positive_float("dt", dt)
+        window = positive_float("slip", slip, allow_zero=True)
         if speed is not None:
             speed = finite_array("speed", speed, (n,))
         if velocity is not None:
             velocity = finite_array("velocity", velocity, (n, 2))
-        return self.step(p, th, pd, vd, ad, step, velocity, speed)
+        return self.step(p, th, pd, vd, ad, step, velocity, speed, slip=window)
 
     def step(
         self,
@@ -195,20 +203,27 @@ class DFLTracker:
         dt: float,
         velocity: FloatArray | None = None,
         speed: FloatArray | None = None,
+        *,
+        slip: float | None = 0.0,
+        measured_speed: bool = False,
     ) -> tuple[FloatArray, FloatArray]:
         """:meth:`command` without the argument checks (the inner loop's fast path).
 
         The caller guarantees float arrays of the documented shapes and a positive ``dt``.
+        ``measured_speed=True`` takes ``speed`` as the forward component of ``velocity``
+        (saving the caller the heading's trigonometry); ``slip=None`` ignores ``speed``.
         """
-        if speed is not None:
-            self._xi = np.array(speed, dtype=float)
-        # Singularity guard: push |xi| up to xi_min, keeping the sign (0 counts as forward).
+        c, s = np.cos(heading), np.sin(heading)
+        if measured_speed and velocity is not None:
+            speed = velocity[:, 0] * c + velocity[:, 1] * s
         xi = self._xi
+        if speed is not None and slip is not None:
+            xi = np.minimum(np.maximum(xi, speed - slip), speed + slip)
+        # Singularity guard: push |xi| up to xi_min, keeping the sign (0 counts as forward).
         low = np.abs(xi) < self.xi_min
         if low.any():
-            xi[low] = np.where(xi[low] < 0.0, -self.xi_min, self.xi_min)
+            xi = np.where(low, np.where(xi < 0.0, -self.xi_min, self.xi_min), xi)
             self._guard_count[low] += 1
-        c, s = np.cos(heading), np.sin(heading)
         if velocity is None:
             vx, vy = xi * c, xi * s
         else:
@@ -220,6 +235,10 @@ class DFLTracker:
         omega = (c * u2 - s * u1) / xi
         self._xi = xi + a * dt
         return self._xi.copy(), omega
+
+    def hold(self, speed: FloatArray, mask: NDArray[np.bool_]) -> None:
+        """Set ``xi`` to ``speed`` where ``mask`` (anti-windup when the wheels saturate)."""
+        self._xi = np.where(mask, speed, self._xi)
 
     @staticmethod
     def wheel_speeds(v: ArrayLike, omega: ArrayLike, robot: RobotModel) -> WheelCommand:

@@ -63,6 +63,10 @@ class TwoLoopConfig:
         at 6 rad/s, three times the swarm loop's lambda = 2 rad/s).
     xi_min : float
         Singularity guard of the tracker, m/s.
+    slip : float
+        Traction window, m/s (>= 0): the tracker's commanded wheel-rim speed ``xi`` is
+        kept within this much of the measured forward speed (default 0.03 m/s, chosen
+        by measurement: ``docs/robots.md``).
 
     Raises
     ------
@@ -78,6 +82,7 @@ class TwoLoopConfig:
     kp: float = 36.0
     kd: float = 12.0
     xi_min: float = 0.1
+    slip: float = 0.03
 
     def __post_init__(self) -> None:
         for name in ("physics_hz", "control_hz", "tracker_hz"):
@@ -103,6 +108,7 @@ class TwoLoopConfig:
         object.__setattr__(self, "window", window)
         for name in ("kp", "kd", "xi_min"):
             object.__setattr__(self, name, positive_float(name, getattr(self, name)))
+        object.__setattr__(self, "slip", positive_float("slip", self.slip, allow_zero=True))
 
     @property
     def substeps(self) -> int:
@@ -301,27 +307,31 @@ class TwoLoop:
         ref_v = (bv @ knots).reshape(shape)
         ref_a = (ba @ knots).reshape(shape)
         steps = self.config.tracker_steps
-        errors = np.empty((steps, self.world.num_robots))
         positions = np.empty((steps, self.world.num_robots, 2))
         saturated = np.zeros(self.world.num_robots, dtype=bool)
         current = state
         robot = self.world.robot
+        world, tracker, h_track = self.world, self.tracker, self._h
+        slip = self.config.slip
         for s in range(steps):
-            c, sn = np.cos(current.heading), np.sin(current.heading)
-            vel = current.velocity
-            forward = vel[:, 0] * c + vel[:, 1] * sn
-            v_cmd, omega = self.tracker.step(
-                current.position, current.heading, ref_p[s], ref_v[s], ref_a[s], self._h,
-                vel, forward,
+            # xi re-synchronised to the measured forward speed (see DFLTracker.command)
+            # xi kept within the traction window of the measured forward speed
+            v_cmd, omega = tracker.step(
+                current.position, current.heading, ref_p[s], ref_v[s], ref_a[s], h_track,
+                current.velocity, slip=slip, measured_speed=True,
             )  # fmt: skip
             wheels = wheel_command(v_cmd, omega, robot)
+            if wheels.saturated.any():
+                # anti-windup: the integrator keeps the speed the wheels were given
+                rim = 0.5 * robot.wheel_radius * (wheels.left + wheels.right)
+                tracker.hold(rim, wheels.saturated)
             saturated |= wheels.saturated
-            self.world.drive(wheels.left, wheels.right)
-            self.world.step(self._physics_per_track)
-            current = self.world.measure()
+            world.drive(wheels.left, wheels.right)
+            world.step(self._physics_per_track)
+            current = world.measure()
             positions[s] = current.position
-            d = current.position - ref_p[s + 1]
-            errors[s] = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+        d = positions - ref_p[1:]
+        errors = np.sqrt(np.einsum("snk,snk->sn", d, d))
         self._robot_state = current
         self._phase = (self._phase + 1) % self.config.ticks_per_window
         return TickRecord(

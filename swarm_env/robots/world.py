@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 import os
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,43 +23,16 @@ import pybullet as p
 import pybullet_data
 from numpy.typing import ArrayLike, NDArray
 
-from swarm_env.errors import NotCopyableError
-from swarm_env.output.colors import TAB10
+from swarm_env.errors import DisplayUnavailableError, NotCopyableError
 from swarm_env.robots.model import LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT, RobotModel
-from swarm_env.validation import finite_array
+from swarm_env.robots.state import GROUND_RGBA, ROBOT_COLORS, RobotState, display_available
+from swarm_env.validation import finite_array, integer
 
-__all__ = ["ROBOT_COLORS", "RobotState", "RobotWorld"]
+__all__ = ["ROBOT_COLORS", "RobotState", "RobotWorld", "display_available"]
 
 FloatArray = NDArray[np.float64]
 
-#: Chassis colours (matplotlib's tab10, RGB 0-255), assigned to robots in order and cycled
-#: beyond ten robots.
-ROBOT_COLORS = TAB10
-#: Ground colour (RGB 0-1): a plain light grey, so robot colours stand out in renders.
-GROUND_RGBA = (0.85, 0.85, 0.85, 1.0)
 GRAVITY = 9.81  # m/s^2
-
-
-@dataclass(frozen=True)
-class RobotState:
-    """Planar state of N robots (fresh arrays on every :meth:`RobotWorld.state` call).
-
-    Attributes
-    ----------
-    position : (N, 2) array, metres
-        Base (wheel-axle midpoint) positions in the world frame.
-    heading : (N,) array, radians
-        Yaw angles in [-pi, pi].
-    velocity : (N, 2) array, m/s
-        Planar linear velocity of the base.
-    yaw_rate : (N,) array, rad/s
-        Angular velocity about the world z axis.
-    """
-
-    position: FloatArray
-    heading: FloatArray
-    velocity: FloatArray
-    yaw_rate: FloatArray
 
 
 class RobotWorld:
@@ -118,14 +90,8 @@ class RobotWorld:
         seed: int | None = None,
     ) -> None:
         self._client: int | None = None  # set first so close()/__del__ work if we fail
-        if isinstance(num_robots, bool) or not isinstance(num_robots, (int, np.integer)):
-            raise ValueError(f"num_robots must be a positive int, got {num_robots!r}")
-        if num_robots < 1:
-            raise ValueError(f"num_robots must be a positive int, got {num_robots!r}")
-        if isinstance(physics_hz, bool) or not isinstance(physics_hz, (int, np.integer)):
-            raise ValueError(f"physics_hz must be a positive int, got {physics_hz!r}")
-        if physics_hz < 1:
-            raise ValueError(f"physics_hz must be a positive int, got {physics_hz!r}")
+        integer("num_robots", num_robots, 1)
+        integer("physics_hz", physics_hz, 1)
         self.robot = RobotModel.from_urdf() if robot is None else robot
         if self.robot.urdf_path is None:
             raise ValueError("robot.urdf_path is None; RobotWorld needs a URDF to load")
@@ -139,6 +105,13 @@ class RobotWorld:
         self._connect()
 
     def _connect(self) -> None:
+        if self.gui and not display_available():
+            # PyBullet ends the whole process when its GUI finds no X server: refuse first.
+            raise DisplayUnavailableError(
+                f"gui=True (render_mode='human') needs a display, but DISPLAY="
+                f"{os.environ.get('DISPLAY')!r} reaches no X server; run under "
+                "`xvfb-run -a` (Debian package xvfb) or use the headless default"
+            )
         client = p.connect(p.GUI if self.gui else p.DIRECT)
         if client < 0:
             raise RuntimeError("could not connect to a PyBullet physics server")
@@ -210,6 +183,7 @@ class RobotWorld:
                     body, j, p.VELOCITY_CONTROL, targetVelocity=0.0, force=0.0, physicsClientId=cid
                 )
         self.set_wheel_speeds(np.zeros(self.num_robots), np.zeros(self.num_robots))
+        self._initial_state = p.saveState(physicsClientId=cid)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -333,6 +307,33 @@ class RobotWorld:
         self.set_wheel_speeds(wheel[:, 0], wheel[:, 1])
         self._steps = 0
 
+    def restart(self) -> None:
+        """Return the engine to the state right after construction (bodies, solver caches).
+
+        A world that is restarted and then :meth:`reset` steps exactly like a new one,
+        without the cost of connecting a new physics client (or reopening a GUI window).
+        """
+        p.restoreState(stateId=self._initial_state, physicsClientId=self._cid())
+        self.set_wheel_speeds(np.zeros(self.num_robots), np.zeros(self.num_robots))
+        self._steps = 0
+
+    def follow_camera(
+        self, target: ArrayLike, *, distance: float, yaw: float, pitch: float
+    ) -> None:
+        """Point the GUI's camera at ``target`` (x, y) m (no effect without a GUI).
+
+        ``yaw`` and ``pitch`` in degrees with the conventions of
+        :class:`swarm_env.output.render.Camera`.
+        """
+        if not self.gui:
+            return
+        x, y = (float(c) for c in np.asarray(target, dtype=float).reshape(2))
+        # PyBullet's debug camera yaw is measured from -y: ours (the facing direction
+        # from +x) minus 90 degrees.
+        p.resetDebugVisualizerCamera(
+            distance, yaw - 90.0, pitch, (x, y, 0.0), physicsClientId=self._cid()
+        )
+
     def set_wheel_speeds(self, left: ArrayLike, right: ArrayLike) -> None:
         """Set the wheel motor targets (held until the next call).
 
@@ -367,7 +368,7 @@ class RobotWorld:
         cid = self._cid()
         control = p.setJointMotorControlArray
         wheels, forces, mode = self._wheels, self._wheel_force, p.VELOCITY_CONTROL
-        self._targets = (np.array(left, dtype=float), np.array(right, dtype=float))
+        self._targets = (left, right)  # re-applied after a restore (see __setstate__)
         for body, wl, wr in zip(self._bodies, left.tolist(), right.tolist(), strict=True):
             control(
                 body, wheels, mode, targetVelocities=(wl, wr), forces=forces, physicsClientId=cid

@@ -1,0 +1,228 @@
+"""Seed sweeps: one scenario over a range of seeds, resumable, with a distribution summary.
+
+``energetic-swarm seeds wmr-circle --seeds 0-99 --out DIR`` runs every seed through the
+resumable sweep runner (:func:`swarm_env.studies.sweep.run_sweep`: local processes or
+Ray), then writes
+
+* ``DIR/seeds.csv``: one row per seed, one column per metric;
+* ``DIR/summary.json`` and ``DIR/summary.md``: per metric the median, the 95th
+  percentile and the worst seed's value ("worst" is the largest value of an error or
+  count and the smallest of a distance; the percentile is taken on the bad side, i.e.
+  the 5th percentile of a distance).
+
+A job's parameters are its settings (JSON), so resuming with other settings is refused
+(:class:`~swarm_env.errors.StaleResultError`): use a new folder.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm_env.errors import InvalidValueError
+from swarm_env.studies.sweep import SweepReport, run_sweep, write_json_atomic
+from swarm_env.validation import check_options, choice, integer
+
+__all__ = [
+    "METRICS",
+    "SCENARIOS",
+    "SeedSweep",
+    "parse_seeds",
+    "run_seed_job",
+    "run_seeds",
+    "summarize",
+]
+
+SCENARIOS = ("wmr-circle",)
+
+#: Metrics of a seed row and whether a larger value is worse (True) or better (False).
+METRICS: dict[str, bool] = {
+    "center_rmse_steady": True,
+    "temperature_steady_error": True,
+    "potential_steady_error": True,
+    "robot_tracking_rmse": True,
+    "robot_tracking_max": True,
+    "min_robot_distance": False,
+    "robot_collisions": True,
+    "max_abs_u_transient": True,
+    "max_abs_u_steady": True,
+    "allocation_infeasible_steps": True,
+    "allocation_overridden_steps": True,
+    "max_allocation_residual": True,
+    "safety_steps": True,
+    "wheel_saturation_steps": True,
+    "model_temperature_steady_error": True,
+    "model_potential_steady_error": True,
+    "realtime_factor": False,
+}
+
+#: Settings a sweep may override, and their checks (see ``energetic-swarm seeds -h``).
+SETTINGS = ("duration", "window", "kp", "kd", "tracker_hz", "allocation")
+ALLOCATIONS = ("safe", "plain")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """Seeds from ``"0-99"``, ``"3"`` or ``"0-9,20,30-31"`` (ranges inclusive, no repeats).
+
+    Raises
+    ------
+    InvalidValueError
+        For anything else, or a repeated seed.
+    """
+    seeds: list[int] = []
+    try:
+        for part in str(text).split(","):
+            lo, _, hi = part.strip().partition("-")
+            a = int(lo)
+            b = int(hi) if hi else a
+            if a < 0 or b < a:
+                raise ValueError
+            seeds.extend(range(a, b + 1))
+    except ValueError:
+        raise InvalidValueError(
+            f"seeds must look like '0-99', '7' or '0-9,20' (non-negative, ranges low-high), "
+            f"got {text!r}"
+        ) from None
+    if len(set(seeds)) != len(seeds):
+        raise InvalidValueError(f"seeds {text!r} repeat a seed")
+    return seeds
+
+
+def _wmr_config(params: dict[str, Any]):
+    """The :class:`WmrConfig` of one job's parameters."""
+    from swarm_env.robots.two_loop import TwoLoopConfig
+    from swarm_env.scenarios.wmr_circle import WmrConfig
+
+    loop = {k: params[k] for k in ("window", "kp", "kd", "tracker_hz") if k in params}
+    base = WmrConfig(seed=int(params["seed"]))
+    kwargs: dict[str, Any] = {"loop": replace(TwoLoopConfig(), **loop)}
+    if "duration" in params:
+        kwargs["duration"] = float(params["duration"])
+    if params.get("allocation", "safe") == "plain":
+        kwargs["safety"] = None
+    return replace(base, **kwargs)
+
+
+def run_seed_job(params: dict[str, Any]) -> dict[str, Any]:
+    """One seed of a sweep (top-level, so worker processes can unpickle it)."""
+    from swarm_env.studies.wmr_circle import run_wmr_circle
+
+    result = run_wmr_circle(_wmr_config(params), None, video=None)
+    m = result.metrics
+    row = {key: m.get(key) for key in METRICS}
+    row["allocation_status_counts"] = m.get("allocation_status_counts")
+    return row
+
+
+@dataclass
+class SeedSweep:
+    """What :func:`run_seeds` did: the sweep report, the rows and the summary."""
+
+    report: SweepReport
+    rows: dict[int, dict[str, Any]]
+    summary: dict[str, dict[str, float]]
+    files: dict[str, str]
+
+
+def summarize(rows: dict[int, dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Median, 95th percentile (bad side) and worst value of every metric over the seeds.
+
+    Returns
+    -------
+    dict
+        metric -> ``{"median", "p95", "worst", "worst_seed", "seeds"}``; metrics without
+        values are left out.
+    """
+    out: dict[str, dict[str, float]] = {}
+    for key, larger_is_worse in METRICS.items():
+        pairs = [(s, r.get(key)) for s, r in sorted(rows.items())]
+        pairs = [(s, float(v)) for s, v in pairs if v is not None and math.isfinite(float(v))]
+        if not pairs:
+            continue
+        seeds, values = zip(*pairs, strict=True)
+        arr = np.array(values)
+        k = int(np.argmax(arr)) if larger_is_worse else int(np.argmin(arr))
+        out[key] = {
+            "median": float(np.median(arr)),
+            "p95": float(np.percentile(arr, 95 if larger_is_worse else 5)),
+            "worst": float(arr[k]),
+            "worst_seed": int(seeds[k]),
+            "seeds": len(arr),
+        }
+    return out
+
+
+def _write(out_dir: Path, rows: dict[int, dict[str, Any]], summary: dict, settings: dict):
+    csv_path = out_dir / "seeds.csv"
+    with csv_path.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["seed", *METRICS])
+        for seed, row in sorted(rows.items()):
+            writer.writerow([seed, *(row.get(k) for k in METRICS)])
+    json_path = write_json_atomic(out_dir / "summary.json", {"settings": settings, **summary})
+    lines = [
+        f"Seeds {min(rows)}-{max(rows)} ({len(rows)} runs), settings {json.dumps(settings)}",
+        "",
+        "| metric | median | p95 (bad side) | worst | worst seed |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for key, s in summary.items():
+        lines.append(
+            f"| {key} | {s['median']:.4g} | {s['p95']:.4g} | {s['worst']:.4g} | {s['worst_seed']} |"
+        )
+    md_path = out_dir / "summary.md"
+    md_path.write_text("\n".join(lines) + "\n")
+    return {"csv": str(csv_path), "summary_json": str(json_path), "summary_md": str(md_path)}
+
+
+def run_seeds(
+    scenario: str,
+    seeds: list[int],
+    out_dir: str | Path,
+    *,
+    settings: dict[str, Any] | None = None,
+    workers: int | None = None,
+    ray: bool = False,
+    address: str | None = None,
+    progress: bool = True,
+) -> SeedSweep:
+    """Run ``scenario`` for every seed (resumable) and write the CSV and the summary.
+
+    Parameters
+    ----------
+    scenario : {"wmr-circle"}
+    seeds : list of int
+    out_dir : path
+        Sweep folder (``results/`` per seed, then ``seeds.csv``, ``summary.*``).
+    settings : dict, optional
+        Overrides of the defaults: ``duration`` (s), ``window`` (s), ``kp``, ``kd``,
+        ``tracker_hz`` and ``allocation`` (``"safe"`` or ``"plain"``).
+    workers, ray, address, progress
+        As for :func:`~swarm_env.studies.sweep.run_sweep`.
+    """
+    choice("scenario", scenario, SCENARIOS)
+    settings = dict(settings or {})
+    check_options("seed sweep", settings, SETTINGS)
+    if "allocation" in settings:
+        choice("allocation", settings["allocation"], ALLOCATIONS)
+    if not seeds:
+        raise InvalidValueError("seeds must not be empty")
+    for s in seeds:
+        integer("seed", s, 0)
+    _wmr_config({"seed": seeds[0], **settings})  # invalid settings fail here, not in jobs
+    jobs = [(f"seed-{s}", {"scenario": scenario, "seed": int(s), **settings}) for s in seeds]
+    out_dir = Path(out_dir)
+    report = run_sweep(
+        jobs, run_seed_job, out_dir, workers=workers, ray=ray, address=address,
+        progress=progress, desc=f"{scenario} seeds",
+    )  # fmt: skip
+    rows = {int(k.split("-", 1)[1]): v for k, v in report.results.items()}
+    summary = summarize(rows) if rows else {}
+    files = _write(out_dir, rows, summary, {"scenario": scenario, **settings}) if rows else {}
+    return SeedSweep(report, rows, summary, files)

@@ -1,0 +1,144 @@
+"""Pairwise barriers and acceleration limits of the safe allocation (numpy, no engine)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+from swarm_env.core.model import SwarmModel
+from swarm_env.core.params import SwarmParams
+from swarm_env.core.references import Reference
+from swarm_env.core.safety import (
+    SafetyConfig,
+    acceleration_bounds,
+    barrier_rows,
+)
+from swarm_env.core.simulation import SwarmSimulation
+from swarm_env.errors import InvalidValueError
+
+
+def _state(seed: int, m: int = 6):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-2.0, 2.0, (m, 2))
+    v = rng.normal(scale=2.0, size=(m, 2))
+    gain = rng.uniform(0.5, 2.0, m)
+    a_free = rng.normal(scale=3.0, size=(m, 2))
+    return x, v, gain, a_free
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_barrier_row_is_the_second_order_condition(seed):
+    # h - G u, times 2|dx|, must equal b'' + 2 alpha b' + alpha^2 b for b = |dx|^2 - D^2,
+    # with b' and b'' taken by finite differences along x + v t + a t^2 / 2.
+    x, v, gain, a_free = _state(seed)
+    cfg = SafetyConfig(distance=0.7, rate=2.5)
+    k = x.size
+    G, h, pairs = barrier_rows(x, v, a_free, gain, cfg, np.full(k, -np.inf), np.full(k, np.inf))
+    assert G.shape == (15, k) and pairs.shape == (15, 2)
+    u = np.random.default_rng(seed + 9).normal(size=k)
+    a = a_free + gain[:, None] * u.reshape(x.shape)
+
+    def barrier(t, i, j):
+        xt = x + v * t + 0.5 * a * t * t
+        return float(np.sum((xt[i] - xt[j]) ** 2) - cfg.distance**2)
+
+    eps = 1e-4
+    for row, (i, j) in enumerate(pairs):
+        b0 = barrier(0.0, i, j)
+        b1 = (barrier(eps, i, j) - barrier(-eps, i, j)) / (2 * eps)
+        b2 = (barrier(eps, i, j) - 2 * b0 + barrier(-eps, i, j)) / eps**2
+        expected = b2 + 2 * cfg.rate * b1 + cfg.rate**2 * b0
+        r = np.linalg.norm(x[i] - x[j])
+        assert 2 * r * (h[row] - G[row] @ u) == pytest.approx(expected, rel=1e-6, abs=1e-6)
+        # only the pair's own forces enter, along the line between them
+        others = np.ones(x.shape[0], dtype=bool)
+        others[[i, j]] = False
+        assert not G[row].reshape(x.shape)[others].any()
+
+
+def test_dropped_rows_cannot_be_violated_within_the_box():
+    for seed in range(10):
+        x, v, gain, a_free = _state(seed, m=8)
+        cfg = SafetyConfig(distance=0.6, rate=3.0)
+        k = x.size
+        lo, hi = np.full(k, -4.0), np.full(k, 3.0)
+        kept = barrier_rows(x, v, a_free, gain, cfg, lo, hi)
+        full, h_all, pairs_all = barrier_rows(
+            x, v, a_free, gain, cfg, np.full(k, -np.inf), np.full(k, np.inf)
+        )
+        kept_pairs = set() if kept is None else {tuple(p) for p in kept[2]}
+        for row, pair in enumerate(map(tuple, pairs_all)):
+            # the largest value of the row's left side over the box, by an LP
+            worst = -linprog(-full[row], bounds=list(zip(lo, hi, strict=True)), method="highs").fun
+            if pair in kept_pairs:
+                assert worst > h_all[row] - 1e-9
+            else:
+                assert worst <= h_all[row] + 1e-9
+
+
+def test_acceleration_bounds_keep_every_axis_within_the_limit():
+    rng = np.random.default_rng(4)
+    a_free = rng.normal(scale=8.0, size=(6, 2))
+    gain = rng.uniform(0.5, 2.0, 6)
+    lo, hi = acceleration_bounds(a_free, gain, 10.0, np.full(12, -17.0), np.full(12, 17.0))
+    assert np.all(lo <= hi) and np.all(lo >= -17.0) and np.all(hi <= 17.0)
+    g = np.repeat(gain, 2)
+    af = a_free.ravel()
+    reachable = (af + g * hi >= -10.0) & (af + g * lo <= 10.0)
+    for u in (lo, hi):
+        acc = af + g * u
+        assert np.all(np.abs(acc[reachable]) <= 10.0 + 1e-12)
+    # an axis too fast for the full force is pinned at the bound that slows it most
+    big = np.array([[40.0, 0.0]])
+    lo, hi = acceleration_bounds(big, np.ones(1), 10.0, np.full(2, -17.0), np.full(2, 17.0))
+    assert lo[0] == hi[0] == -17.0
+
+
+def test_safety_config_validates():
+    with pytest.raises(InvalidValueError, match="distance"):
+        SafetyConfig(distance=0.0)
+    with pytest.raises(InvalidValueError, match="rate"):
+        SafetyConfig(rate=-1.0)
+    with pytest.raises(InvalidValueError, match="acceleration"):
+        SafetyConfig(acceleration=float("nan"))
+
+
+def _pair(safety, potential: float = 0.04):
+    """Two members whose potential target J_des = d^2 / 4 asks them to d = 0.4 m apart."""
+    params = SwarmParams(num_members=2, repulsion=0.0, attraction=0.0, damping=0.5)
+    sim = SwarmSimulation(
+        SwarmModel(params),
+        Reference.regulation(0.5, potential, 2),
+        dt=1 / 60,
+        allocation="qp",
+        bounds=20.0,
+        safety=safety,
+    )
+    sim.reset(np.array([[-1.5, 0.0], [1.5, 0.0]]), np.array([[1.0, 0.5], [-1.0, -0.5]]))
+    return sim
+
+
+def test_barrier_wins_over_a_target_that_brings_a_pair_together():
+    closest, counts = {}, {}
+    for name, safety in (("plain", None), ("safe", SafetyConfig(distance=1.0, rate=3.0))):
+        sim = _pair(safety)
+        dmin, statuses = np.inf, []
+        for _ in range(600):
+            rec = sim.step()
+            dmin = min(dmin, rec.evaluation.min_distance)
+            statuses.append(rec.allocation.status)
+            assert rec.allocation.inequality_violation <= 1e-9
+            if name == "safe" and rec.evaluation.min_distance < 1.5:
+                assert rec.safety_rows == 1  # the pair's barrier was in the QP
+        closest[name] = dmin
+        counts[name] = statuses.count("overridden")
+    assert closest["plain"] < 0.5  # the paper's allocation drives them to 0.4 m
+    assert closest["safe"] >= 1.0 - 0.02  # discrete-time slack of a 60 Hz zero-order hold
+    # the barrier and B u = nu conflict at the barrier's edge: those steps say so
+    assert counts["plain"] == 0 and counts["safe"] > 100
+
+
+def test_safety_needs_a_safety_config():
+    with pytest.raises(TypeError, match="SafetyConfig"):
+        _pair(safety=0.6)
