@@ -240,8 +240,10 @@ class TrackingConfig(EnvelopeConfig):
     sin(rate_j t + phase_j)`` with (T0, J0) on the grid, once for every pair
     ``(rate_t, rate_j)`` of ``rates``: T_des' peaks at ``amplitude_t rate_t`` and
     J_des'' at ``amplitude_j rate_j^2``, and the pairs make those two regressors of
-    (40) vary independently of each other and of (T0, J0). The default 16 s run with
-    a 50 % window covers 1.3 periods of the slowest rate.
+    (40) vary independently of each other and of (T0, J0). The default offsets
+    (7..18) with amplitudes 2 keep the references themselves inside the paper's
+    domain 5 <= T, J <= 20 (34)-(35). The default 16 s run with a 50 % window covers
+    1.3 periods of the slowest rate.
 
     Parameters
     ----------
@@ -253,6 +255,8 @@ class TrackingConfig(EnvelopeConfig):
         Phase of J_des, rad.
     """
 
+    t_range: tuple[float, float] = (7.0, 18.0)
+    j_range: tuple[float, float] = (7.0, 18.0)
     duration: float = 16.0
     steady_fraction: float = 0.5
     initial_conditions: int = 1
