@@ -1,17 +1,18 @@
 # The shipped residual policy agents/models/ppo-pointmass-residual.zip: PPO adding a
-# correction to the sliding controller's nu (zero action = the expert), trained on a
-# reward that prices tracking errors against effort at the trade-off of the residual
-# target. Same format as ppo.yml; see agents/README.md and docs/rl.md.
+# correction to the center channels of the sliding controller's nu (zero action = the
+# expert; T and J keep the laws' nu), trained on a reward that prices the center error
+# high (a residual within the sliding gains cannot change the effort: docs/rl.md).
+# Same format as ppo.yml; see agents/README.md.
 
 EnergeticSwarmPointMass-v0:
-  n_timesteps: 1500000
+  n_timesteps: 600000
   n_envs: 32
   vec_env: batched
-  policy: MlpPolicy
+  policy: CenterResidualPolicy   # the action mean's T and J entries are zero
   normalize: false
   env_kwargs:
-    # 1e-6 effort per center error^2: 20 % effort is worth a 10 % larger center RMSE
-    reward_weights: {center: 100.0, temperature: 10.0, potential: 100.0, effort: 1.0e-4}
+    # tracking priced high: the residual can only pay off in tracking (docs/rl.md)
+    reward_weights: {center: 1000.0, temperature: 10.0, potential: 100.0, effort: 1.0e-4}
   eval_freq: 100000
   n_eval_episodes: 16
   eval_select: targets

@@ -4,14 +4,14 @@
 # agents/README.md and docs/rl.md.
 
 EnergeticSwarmPointMass-v0:
-  n_timesteps: 1500000           # PPO steps, the critic warm-up included
+  n_timesteps: 500000            # PPO steps, the critic warm-up included
   n_envs: 32
   vec_env: batched               # PointMassVectorEnv: 32 swarms stepped as arrays
-  policy: MlpPolicy
+  policy: SkipMlpPolicy          # MLP + a linear path from the observation to the action
   normalize: false               # the observation is scaled by the env (O(1) entries)
   training_wrapper: {reward_scale: 10.0}
   pretrain:
-    rounds: 10                   # DAgger rounds; round 0: the expert acts alone
+    rounds: 8                    # DAgger rounds; round 0: the expert acts alone
     n_envs: 64
     steps: 900                   # per swarm and round (the env runs on across rounds)
     epochs: 10
@@ -19,7 +19,7 @@ EnergeticSwarmPointMass-v0:
     learning_rate: 1.0e-3
     expert_fraction: 0.5
     action_weights: [1.0, 1.0, 10.0, 300.0]   # T and J need the finest actions
-    critic_steps: 200000
+    critic_steps: 100000
   eval_freq: 100000
   n_eval_episodes: 16            # seeds seed + 1000 ... (not the reported ones)
   eval_select: targets           # best return among evaluations within these ratios

@@ -1,13 +1,15 @@
 # PPO hyperparameters, one section per env id (rl-baselines3-zoo layout).
 # Run keys: n_timesteps, n_envs, policy, vec_env, normalize, env_kwargs,
 # max_episode_steps, training_wrapper, eval_freq, n_eval_episodes,
-# eval_max_episode_steps, checkpoint_freq, torch_threads; every other key is a
-# stable_baselines3.PPO argument. `action_mode_overrides` merges a sub-section for
-# one action mode. Checked by swarm_env/agents/config.py; see docs/rl.md.
+# eval_max_episode_steps, checkpoint_freq, torch_threads, pretrain, eval_select,
+# eval_limits; every other key is a stable_baselines3.PPO argument.
+# `action_mode_overrides` merges a sub-section for one action mode. Checked by
+# swarm_env/rl/config.py; see docs/rl.md. rl-baselines3-zoo reads rl-zoo3-ppo.yml.
 
 EnergeticSwarmPointMass-v0:
-  n_timesteps: 200000
-  n_envs: 2                      # SubprocVecEnv on the 2 cores
+  n_timesteps: 1000000
+  n_envs: 32                     # PointMassVectorEnv: 32 swarms stepped as arrays
+  vec_env: batched
   policy: MlpPolicy
   normalize: {norm_obs: true, norm_reward: true}
   # training only: +5 per step alive; -100 and the end 3 m off the circle or far off T, J
@@ -17,10 +19,10 @@ EnergeticSwarmPointMass-v0:
     max_center_error: 3.0
     max_temperature_error: 3.0
     max_potential_error: 1.5
-  eval_freq: 10000
-  n_eval_episodes: 3
-  checkpoint_freq: 50000
-  n_steps: 1024
+  eval_freq: 100000
+  n_eval_episodes: 16            # full episodes on the batched env, seeds seed + 1000 ...
+  checkpoint_freq: 250000
+  n_steps: 128                   # 128 x 32 envs = 4096 steps per rollout
   batch_size: 128
   n_epochs: 10
   learning_rate: 3.0e-4

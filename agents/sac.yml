@@ -1,9 +1,10 @@
 # SAC hyperparameters, one section per env id (rl-baselines3-zoo layout); run keys as
-# in ppo.yaml, every other key is a stable_baselines3.SAC argument. See docs/rl.md.
+# in ppo.yml, every other key is a stable_baselines3.SAC argument. See docs/rl.md.
 
 EnergeticSwarmPointMass-v0:
-  n_timesteps: 100000
+  n_timesteps: 60000
   n_envs: 1
+  vec_env: batched               # one swarm; the gradient steps are the cost
   policy: MlpPolicy
   normalize: {norm_obs: true, norm_reward: false}
   training_wrapper:
@@ -13,8 +14,8 @@ EnergeticSwarmPointMass-v0:
     max_temperature_error: 3.0
     max_potential_error: 1.5
   eval_freq: 10000
-  n_eval_episodes: 3
-  checkpoint_freq: 50000
+  n_eval_episodes: 16
+  checkpoint_freq: 20000
   learning_rate: 3.0e-4
   buffer_size: 200000
   learning_starts: 2000

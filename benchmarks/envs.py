@@ -8,6 +8,10 @@
   ``gymnasium.make`` (TimeLimit, OrderEnforcing and the passive checker included).
 * scaling: steps/s and real-time factor (simulated s per wall s) of the point-mass env
   at M = 6, 20 and 100 members.
+* batched: env steps/s of N point-mass envs through ``gymnasium.make_vec`` with the
+  native ``PointMassVectorEnv`` (``vectorization_mode="vector_entry_point"``) against a
+  ``SyncVectorEnv`` of N single envs, N = 32 and 256, residual mode with zero action,
+  the two timed alternately in one run; the ratio is the speed-up.
 
 :func:`expert_nu_percentiles` is how the action scales were chosen.
 """
@@ -21,7 +25,7 @@ import numpy as np
 
 from benchmarks.common import format_rows
 
-__all__ = ["bench_envs", "expert_nu_percentiles"]
+__all__ = ["bench_envs", "bench_vector", "expert_nu_percentiles"]
 
 
 def _best_time(run: Callable[[], Callable[[], None]], steps: int, repeats: int) -> float:
@@ -192,6 +196,56 @@ def _point_mass_scaling(sizes: tuple[int, ...], steps: int, repeats: int) -> lis
     return rows
 
 
+def bench_vector(sizes: tuple[int, ...] = (32, 256), steps: int = 200, repeats: int = 3) -> list:
+    """Batched point-mass env against SyncVectorEnv: env steps/s and their ratio."""
+    import gymnasium
+
+    from swarm_env import envs  # noqa: F401
+
+    rows = []
+    for n in sizes:
+        made = {
+            mode: gymnasium.make_vec(
+                "EnergeticSwarmPointMass-v0",
+                num_envs=n,
+                vectorization_mode=mode,
+                action_mode="residual",
+            )
+            for mode in ("vector_entry_point", "sync")
+        }
+        zero = np.zeros((n, 4), dtype=np.float32)
+
+        def run(env, zero=zero) -> Callable[[], Callable[[], None]]:
+            def start() -> Callable[[], None]:
+                env.reset(seed=0)
+                for _ in range(5):
+                    env.step(zero)
+                return lambda: env.step(zero)
+
+            return start
+
+        # SyncVectorEnv steps N single envs: fewer steps keep its share of the run sane
+        sync_steps = max(steps * 8 // n, 10)
+        t_vec, t_sync = np.inf, np.inf
+        try:
+            for _ in range(repeats):
+                t_vec = min(t_vec, _time_once(run(made["vector_entry_point"]), steps))
+                t_sync = min(t_sync, _time_once(run(made["sync"]), sync_steps))
+        finally:
+            for env in made.values():
+                env.close()
+        rows.append(
+            {
+                "num_envs": n,
+                "batched_env_steps/s": n / t_vec,
+                "sync_env_steps/s": n / t_sync,
+                "batched/sync": t_sync / t_vec,
+                "batched_ms/step": t_vec * 1e3,
+            }
+        )
+    return rows
+
+
 def expert_nu_percentiles(
     env_id: str = "EnergeticSwarm-v0",
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4),
@@ -238,8 +292,13 @@ def bench_envs(quick: bool = False) -> str:
         _point_mass_overhead(steps // 2, repeats, num_members=100),
     ]
     scaling = _point_mass_scaling((6, 20, 100), steps // 2 if quick else steps, repeats)
+    vector = bench_vector(steps=60 if quick else 200, repeats=2 if quick else 3)
     return "\n\n".join(
         [
+            format_rows(
+                vector,
+                "N point-mass envs: batched PointMassVectorEnv vs SyncVectorEnv (env steps/s)",
+            ),
             format_rows(
                 overhead,
                 "env step vs the bare loop it wraps (same trajectory; target env/bare <= 1.2)",

@@ -232,7 +232,7 @@ def test_model_action_mode_must_match(pm_run):
     with pytest.raises(ValueError, match="trained with action_mode='virtual'"):
         parse_policies([str(model)], default_mode="residual")
     (spec,) = parse_policies([str(model)])
-    assert spec.action_mode == "virtual" and spec.label == "PPO-virtual"
+    assert spec.action_mode == "virtual" and spec.label == str(model)
     agent = make_agent(spec)
     env = make_env(POINT, "residual")
     with pytest.raises(ValueError, match="evaluate it with action_mode='virtual'"):
@@ -270,7 +270,7 @@ def test_train_outputs(pm_run):
     assert list((pm_run / "checkpoints").glob("model_*_steps.zip"))
     assert list((pm_run / "checkpoints").glob("model_vecnormalize_*_steps.pkl"))
     assert summary["algo"] == "ppo" and summary["action_mode"] == "virtual"
-    assert summary["n_envs"] == 2 and summary["vec_env"] == "SubprocVecEnv"
+    assert summary["n_envs"] == 2 and summary["vec_env"] == "BatchedVecEnv"
     assert summary["num_timesteps"] >= 256 and summary["wall_time_s"] > 0
     assert summary["config"]["hyperparams"]["n_steps"] == 64
     assert summary["config"]["run"]["training_wrapper"]["alive_bonus"] == 5.0
@@ -305,7 +305,7 @@ def test_compare_pairs_episodes_and_tables_come_from_rollouts(pm_run, tmp_path):
     # paired: every policy's episode k has the same first observation, times and disturbance
     data = np.load(out / "rollouts.npz")
     labels = list(data["policies"])
-    assert labels == ["expert", "zero", "random", "PPO-virtual"]
+    assert labels == ["expert", "zero", "random", str(pm_run / "best_model.zip")]
     for k in range(2):
         obs0 = data[f"p0_e{k}_obs0"]
         t = data[f"p0_e{k}_t"]
@@ -334,7 +334,7 @@ def test_compare_pairs_episodes_and_tables_come_from_rollouts(pm_run, tmp_path):
         for key in ("return", "center_rmse", "effort"):
             vals = [float(r[key]) for r in episodes if r["policy"] == policy]
             assert len(vals) == 2
-            assert float(table[policy][f"{key}_mean"]) == pytest.approx(np.mean(vals), rel=1e-12)
+            assert float(table[policy][key]) == pytest.approx(np.mean(vals), rel=1e-12)
             ci = stats.t.ppf(0.975, 1) * np.std(vals, ddof=1) / math.sqrt(2)
             assert float(table[policy][f"{key}_ci95"]) == pytest.approx(ci, rel=1e-9, abs=1e-12)
     # ... and the per-episode rows are computed from the recorded series
@@ -348,7 +348,7 @@ def test_compare_pairs_episodes_and_tables_come_from_rollouts(pm_run, tmp_path):
     row = next(r for r in episodes if r["policy"] == "expert" and r["episode"] == "0")
     assert float(row["center_rmse"]) == pytest.approx(rmse, rel=1e-12)
     md = (out / "comparison.md").read_text()
-    assert "Student-t" in md and "| PPO-virtual | virtual |" in md
+    assert "Student-t" in md and f"| {pm_run / 'best_model.zip'} | virtual |" in md
     assert "Paired difference to the expert" in md
 
 
@@ -396,18 +396,18 @@ def test_robot_smoke_train_and_transfer_table(pm_run, robot_run, tmp_path):
     rows = read_csv(out / "comparison.csv")
     assert [r["policy"] for r in rows] == [
         "expert",
-        f"PPO-virtual ({robot_run.name}/model)",
-        f"PPO-virtual ({pm_run.name}/best_model)",
+        str(robot_run / "model.zip"),
+        str(pm_run / "best_model.zip"),
     ]
     transfer = read_csv(out / "transfer.csv")
     roles = [(r["policy"], r["role"], r["env_id"]) for r in transfer]
-    pm_label = f"PPO-virtual ({pm_run.name}/best_model)"
+    pm_label = str(pm_run / "best_model.zip")
     assert ("expert", "source", POINT) in roles and ("expert", "target", ROBOT) in roles
     assert (pm_label, "source", POINT) in roles and (pm_label, "target", ROBOT) in roles
     assert len(roles) == 4  # the robot-trained model is not a transfer
     here = next(r for r in transfer if r["policy"] == pm_label and r["role"] == "target")
     table = next(r for r in rows if r["policy"] == pm_label)
-    assert here["return_mean"] == table["return_mean"]
+    assert here["return"] == table["return"]
     md = (out / "comparison.md").read_text()
     assert "## Transfer" in md and f"| {pm_label} | {POINT} → {ROBOT} |" in md
 
@@ -431,7 +431,7 @@ def test_expert_row_matches_run_wmr_circle(tmp_path):
     ):
         assert mine[key] == pytest.approx(ref[theirs], rel=1e-9, abs=1e-12), key
     row = res.rows[0]
-    assert row["center_rmse_mean"] == pytest.approx(ref["center_rmse_steady"], rel=1e-9)
+    assert row["center_rmse"] == pytest.approx(ref["center_rmse_steady"], rel=1e-9)
 
 
 # ----------------------------------------------------------------------------- grid
@@ -576,38 +576,43 @@ def _learn(out: Path, mode: str, steps: int) -> dict:
 
 
 @pytest.mark.slow
-def test_trained_ppo_beats_zero_and_random(tmp_path):
-    """PPO (residual mode, 20k steps) wins every paired episode against zero and random.
+def test_cloned_and_fine_tuned_virtual_policy_tracks_where_untrained_ones_fail(tmp_path):
+    """Virtual mode, where a policy must learn: behaviour cloning (3 DAgger rounds) then
+    8k PPO steps on the batched env give a policy whose center RMSE is below a tenth of
+    zero's and random's in every one of 4 paired 5 s episodes, without termination; the
+    same network untrained (the curve's first point, before cloning) loses the swarm."""
+    from swarm_env.rl.evaluate import compare
 
-    The residual agent starts from the expert (zero residual) and must not unlearn it;
-    the comparison is on 5 s episodes of the point-mass env, zero and random in virtual
-    mode (no control / uniform actions). The full-budget table is in docs/rl.md.
-    """
-    from swarm_env.rl.evaluate import compare, confidence_interval
-
-    _learn(tmp_path / "ppo", "residual", 20_000)
+    config = tmp_path / "bc.yml"
+    config.write_text(
+        f"{POINT}:\n"
+        "  n_envs: 16\n  vec_env: batched\n  normalize: false\n"
+        "  max_episode_steps: 300\n  eval_freq: 100000\n  n_eval_episodes: 2\n"
+        "  eval_max_episode_steps: 300\n  checkpoint_freq: 1000000\n"
+        "  pretrain: {rounds: 3, n_envs: 32, steps: 300, epochs: 5, critic_steps: 2048,\n"
+        "             action_weights: [1.0, 1.0, 10.0, 100.0]}\n"
+        "  n_steps: 128\n  batch_size: 512\n  n_epochs: 3\n  learning_rate: 1.0e-5\n"
+        "  policy_kwargs: {net_arch: {pi: [128, 128], vf: [64, 64]}, log_std_init: -3.0}\n"
+    )
+    untrained = tmp_path / "untrained"
+    for out, extra in ((untrained, ["pretrain=null"]), (tmp_path / "ppo", [])):
+        rc = run_cli(
+            "train", "--env", POINT, "--steps", 8192 if extra == [] else 1, "--seed", 0,
+            "--out", out, "--config", config, "--torch-threads", 1, "--quiet",
+            *(["--hyperparams", *extra] if extra else []),
+        )  # fmt: skip
+        assert rc == 0
     res = compare(
-        POINT, f"expert,zero,random,{tmp_path / 'ppo' / 'best_model.zip'}", tmp_path / "cmp",
-        episodes=4, seed=50, steps=300, plot=False, transfer=False,
+        POINT,
+        f"zero,random,{untrained / 'model.zip'},{tmp_path / 'ppo' / 'best_model.zip'}",
+        tmp_path / "cmp", episodes=4, seed=50, steps=300, plot=False, transfer=False,
     )  # fmt: skip
-    recs = res.records
-    ppo = recs["PPO-residual"]
-    for base in ("zero", "random"):
-        for key, sign in (("return", 1.0), ("center_rmse", -1.0), ("potential_error", -1.0)):
-            gain = [
-                sign * (p.metrics[key] - b.metrics[key])
-                for p, b in zip(ppo, recs[base], strict=True)
-            ]
-            assert min(gain) > 0, (base, key, gain)
-        gain = [
-            b.metrics["center_rmse"] - p.metrics["center_rmse"]
-            for p, b in zip(ppo, recs[base], strict=True)
-        ]
-        mean, ci = confidence_interval(gain)
-        assert mean - ci > 1.0, (base, mean, ci)  # metres better, CI excluded
-    assert all(r.metrics["success"] == 1 for r in ppo)
-    expert = np.mean([r.metrics["return"] for r in recs["expert"]])
-    assert np.mean([r.metrics["return"] for r in ppo]) > 1.2 * expert  # within 20 % (< 0)
+    zero, rand, before, after = (res.records[k] for k in res.records)
+    for k in range(4):
+        worst = min(zero[k].metrics["center_rmse"], rand[k].metrics["center_rmse"])
+        assert after[k].metrics["center_rmse"] < 0.1 * worst, (k, after[k].metrics, worst)
+        assert not after[k].metrics["terminated"]
+        assert before[k].metrics["center_rmse"] > 0.5 * worst  # untrained: no better
 
 
 @pytest.mark.slow
@@ -640,3 +645,36 @@ def test_rl_and_env_modules_stay_small():
     }
     big = {k: v for k, v in sizes.items() if v > 600}
     assert not big, big
+
+
+# ----------------------------------------------------------------------------- rl-zoo3
+
+
+@pytest.mark.slow
+def test_rl_zoo3_trains_with_our_yaml(tmp_path):
+    """``python -m rl_zoo3.train ... -conf agents/rl-zoo3-ppo.yml`` with a 2048-step
+    override: the zoo reads our section (hyperparameters and training wrapper), trains
+    one PPO iteration and saves a model that acts in the env."""
+    pytest.importorskip("rl_zoo3")
+    import yaml
+    from stable_baselines3 import PPO
+
+    cmd = [
+        sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", POINT,
+        "--gym-packages", "swarm_env", "-conf", str(ROOT / "agents" / "rl-zoo3-ppo.yml"),
+        "-n", "2048", "--eval-freq", "-1", "-f", str(tmp_path), "--seed", "3",
+    ]  # fmt: skip
+    subprocess.run(cmd, check=True, cwd=tmp_path, capture_output=True)
+    run = tmp_path / "ppo" / f"{POINT}_1"
+    model = PPO.load(run / f"{POINT}.zip", device="cpu")
+    assert model.num_timesteps == 2048 and model.n_steps == 1024
+    assert model.observation_space.shape == (49,)
+    config = dict(yaml.unsafe_load((run / POINT / "config.yml").read_text()))  # zoo: OrderedDict
+    assert "swarm_env.rl.envs.TrainingWrapper" in str(config["env_wrapper"])
+    from swarm_env.rl.envs import make_env
+
+    env = make_env(POINT, "virtual")
+    obs, _ = env.reset(seed=0)
+    action, _ = model.predict(obs, deterministic=True)
+    assert env.action_space.contains(action)
+    env.close()

@@ -267,12 +267,13 @@ def test_expert_virtual_mode_matches_wmr_circle_within_noise(wmr_series):
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("env_id", "steps"), [(POINT, 600), (ROBOT, 300)])
-def test_expert_beats_zero_and_random_by_a_wide_margin(env_id, steps):
-    expert = run_policy(env_id, "expert", steps)
-    zero = run_policy(env_id, "zero", steps)
-    rand = run_policy(env_id, "random", steps)
-    assert expert > 10 * max(zero, rand), (expert, zero, rand)  # all returns are negative
-    assert expert > -100.0
+def test_expert_costs_a_tenth_of_zero_and_random(env_id, steps):
+    """Costs (minus the returns; every reward term is a penalty): the expert's is below a
+    tenth of the zero and random policies' (which lose the swarm and pay the termination)."""
+    cost = {p: -run_policy(env_id, p, steps) for p in ("expert", "zero", "random")}
+    assert min(cost.values()) >= 0.0, cost
+    assert 10.0 * cost["expert"] < min(cost["zero"], cost["random"]), cost
+    assert cost["expert"] < 100.0, cost
 
 
 def test_point_mass_regulation_task_and_other_sizes():
@@ -613,7 +614,9 @@ def test_fifty_robot_envs_leave_no_clients_and_no_memory_growth():
     for cid in ids:
         assert not pybullet.getConnectionInfo(physicsClientId=cid)["isConnected"], cid
     growth_mib = (rss[50] - rss[10]) / 1024
-    assert growth_mib < 20, growth_mib  # ~0.4 MiB per env would show as 16 MiB
+    # 40 envs: about 0.75 MiB of allocator noise was measured; a 0.4 MiB-per-env leak
+    # would add 16 MiB
+    assert growth_mib < 4.0, growth_mib
 
 
 def test_robot_env_reset_builds_a_new_world_and_close_disconnects():
@@ -653,3 +656,30 @@ def test_tasks_pickle_and_unpickled_tasks_draw_and_refer_alike(task, size):
         rb = copy.make_reference(1.5, 40.0).sample(t)
         assert same(vars(ra), vars(rb))
         assert ra.temperature == 1.5 and ra.potential == 40.0
+
+
+@pytest.mark.parametrize("action_mode", ["virtual", "residual"])
+def test_point_mass_env_pickles_and_the_copy_steps_exactly_like_the_original(action_mode):
+    """Pickled mid-episode, after steps that saturated the bounded QP allocation, the copy
+    gives the original's observations, rewards and infos bit for bit for 150 steps."""
+    import pickle
+
+    env = make(POINT, action_mode=action_mode)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    saturated = 0
+    for _ in range(30):
+        _, _, _, _, info = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+        saturated += info["saturated"]
+    if action_mode == "virtual":
+        assert saturated > 0  # the QP (not only its pinv fast path) has run
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy.unwrapped is not env.unwrapped
+    for _ in range(150):
+        a = rng.uniform(-1, 1, 4).astype(np.float32)
+        out, out_copy = env.step(a), copy.step(a)
+        assert same(out, out_copy)
+        if out[2]:
+            break
+    env.close()
+    copy.close()

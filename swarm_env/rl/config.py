@@ -226,6 +226,8 @@ _PRETRAIN: dict[str, Check] = {
     "learning_rate": _real(0.0, low_open=True),
     "expert_fraction": _real(0.0, 1.0),
     "action_weights": _floats,
+    "polish_epochs": _integer(0),
+    "polish_learning_rate": _real(0.0, low_open=True),
     "critic_steps": _integer(0),
 }
 
@@ -256,7 +258,7 @@ def _env_kwargs(name: str, value: Any) -> dict[str, Any]:
 RUN_KEYS: dict[str, Check] = {
     "n_timesteps": _integer(1),
     "n_envs": _integer(1),
-    "policy": _one_of("MlpPolicy"),
+    "policy": _one_of("MlpPolicy", "SkipMlpPolicy", "CenterResidualPolicy"),
     "vec_env": _one_of("subproc", "dummy", "batched"),
     "normalize": _normalize,
     "env_kwargs": _env_kwargs,
@@ -267,7 +269,7 @@ RUN_KEYS: dict[str, Check] = {
     "eval_max_episode_steps": _integer(1),
     "checkpoint_freq": _integer(1),
     "torch_threads": _integer(1),
-    "pretrain": lambda n, v: _mapping(n, v, _PRETRAIN),
+    "pretrain": _optional(lambda n, v: _mapping(n, v, _PRETRAIN)),
     "eval_select": _one_of("return", "targets"),
     "eval_limits": lambda n, v: _mapping(n, v, _LIMITS),
 }

@@ -49,6 +49,9 @@ class CloneConfig:
         In round k the expert acts with probability ``expert_fraction ** k``.
     action_weights : sequence of float, optional
         Per action entry weight of the squared error (default ones).
+    polish_epochs : int
+        Extra passes over all data after the last round, at ``polish_learning_rate``.
+    polish_learning_rate : float
     critic_steps : int
         PPO steps with the actor frozen after cloning (0: none).
     """
@@ -61,6 +64,8 @@ class CloneConfig:
     learning_rate: float = 1e-3
     expert_fraction: float = 0.5
     action_weights: Sequence[float] | None = None
+    polish_epochs: int = 0
+    polish_learning_rate: float = 1e-4
     critic_steps: int = 0
 
 
@@ -71,8 +76,9 @@ def policy_actions(policy: Any, obs: np.ndarray) -> np.ndarray:
 
 
 def _fit(policy: Any, obs: np.ndarray, target: np.ndarray, cfg: CloneConfig, lr: float,
-         rng: np.random.Generator) -> float:  # fmt: skip
-    """``epochs`` passes of weighted least squares on the policy's action mean; last loss."""
+         rng: np.random.Generator, epochs: int | None = None) -> float:  # fmt: skip
+    """``epochs`` (default ``cfg.epochs``) passes of weighted least squares on the policy's
+    action mean; the last batch's loss."""
     import torch
 
     params = [p for p in policy.parameters() if p.requires_grad]
@@ -85,7 +91,7 @@ def _fit(policy: Any, obs: np.ndarray, target: np.ndarray, cfg: CloneConfig, lr:
     target_t = torch.as_tensor(target)
     loss_value = float("nan")
     policy.set_training_mode(True)
-    for _ in range(cfg.epochs):
+    for _ in range(cfg.epochs if epochs is None else epochs):
         order = torch.as_tensor(rng.permutation(len(obs)))
         for start in range(0, len(obs), cfg.batch_size):
             idx = order[start : start + cfg.batch_size]
@@ -171,6 +177,17 @@ def clone_expert(
             }
         )
     env.close()
+    if cfg.polish_epochs:
+        loss = _fit(model.policy, np.concatenate(data_obs), np.concatenate(data_act), cfg,
+                    cfg.polish_learning_rate, rng, cfg.polish_epochs)  # fmt: skip
+        history.append(
+            {
+                "round": "polish",
+                "samples": int(sum(len(o) for o in data_obs)),
+                "loss": loss,
+                "wall_time_s": time.perf_counter() - t0,
+            }
+        )
     return history
 
 

@@ -1,4 +1,4 @@
-"""Figures of the RL baselines: errors against time over paired episodes."""
+"""Figures of the RL baselines: errors against time over paired episodes, learning curves."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 if TYPE_CHECKING:
     from swarm_env.rl.rollouts import EpisodeRecord
 
-__all__ = ["plot_errors"]
+__all__ = ["plot_errors", "plot_learning_curves"]
 
 
 def plot_errors(
@@ -60,6 +60,58 @@ def plot_errors(
     fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
     rows = -(-len(labels) // ncol)
     fig.tight_layout(rect=(0, 0.03 * rows + 0.01, 1, 1))
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_learning_curves(
+    curves: Mapping[str, Path | str],
+    path: str | Path,
+    *,
+    expert: Mapping[str, float] | None = None,
+    title: str = "",
+) -> Path:
+    """Evaluation return and center RMSE against training steps, one line per run.
+
+    Parameters
+    ----------
+    curves : mapping
+        Label -> ``eval/curve.csv`` of a run (written by ``CurveCallback``).
+    path : path
+        The PNG to write.
+    expert : mapping, optional
+        The expert's ``return`` and ``center_rmse`` on the same evaluation episodes,
+        drawn as dashed horizontal lines.
+    """
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    for label, file in curves.items():
+        with Path(file).open() as fh:
+            rows = list(csv.DictReader(fh))
+        steps = np.array([float(r["timesteps"]) for r in rows])
+        for ax, key in zip(axes, ("return", "center_rmse"), strict=True):
+            ax.plot(steps, [float(r[key]) for r in rows], marker="o", ms=3, lw=1.2, label=label)
+    if expert is not None:
+        for ax, key in zip(axes, ("return", "center_rmse"), strict=True):
+            ax.axhline(expert[key], color="k", ls="--", lw=1, label="expert")
+    axes[0].set_yscale("symlog", linthresh=100.0)
+    axes[0].set_ylabel("eval return (env reward)")
+    axes[1].set_yscale("log")
+    axes[1].set_ylabel("eval center RMSE [m]")
+    axes[1].set_xlabel("training steps")
+    for ax in axes:
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=8, loc="lower right")
+    axes[0].set_title(title or "learning curves")
+    fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)

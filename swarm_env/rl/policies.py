@@ -15,7 +15,8 @@ A policy is named on the command line as ``NAME[@MODE]``:
     ``numpy.random.default_rng([seed + k, RANDOM_STREAM])``, independent of the env's.
 ``PATH.zip``
     A model saved by ``train`` (its action mode, algorithm and training env are read
-    from the ``swarm_env_meta`` stored in the zip; ``@MODE`` must agree).
+    from the ``swarm_env_meta`` stored in the zip; ``@MODE`` must agree). Its rows in
+    the tables are labelled with the path as given.
 
 ``zero`` and ``random`` use ``default_mode`` (``--action-mode``, default virtual).
 """
@@ -61,7 +62,7 @@ class PolicySpec:
     Attributes
     ----------
     label : str
-        Row name in the tables.
+        Row name in the tables (a model's path as given).
     kind : {"expert", "zero", "random", "model"}
     action_mode : {"virtual", "residual"}
         The env's action mode for this policy.
@@ -194,20 +195,12 @@ def parse_policies(policies: str | list[str], default_mode: str | None = None) -
                 f"model {path} was trained with action_mode={stored!r} but action_mode="
                 f"{asked!r} was asked for; its env must use action_mode={stored!r}"
             )
-        label = f"{meta['algo'].upper()}-{stored}"
-        specs.append(PolicySpec(label, "model", stored, path, meta))
-    plain = [s.label for s in specs]
-    labels = list(plain)
-    for i, spec in enumerate(specs):
-        if plain.count(spec.label) > 1 and spec.path is not None:
-            labels[i] = f"{spec.label} ({spec.path.parent.name}/{spec.path.stem})"
+        specs.append(PolicySpec(name, "model", stored, path, meta))  # labelled by its file
+    labels = [s.label for s in specs]
     if len(set(labels)) != len(labels):
         dup = sorted({x for x in labels if labels.count(x) > 1})
         raise ValueError(f"policies {dup} are given more than once")
-    return [
-        PolicySpec(lab, s.kind, s.action_mode, s.path, s.meta)
-        for lab, s in zip(labels, specs, strict=True)
-    ]
+    return specs
 
 
 def _builtin_default(name: str, default_mode: str | None) -> str:

@@ -77,7 +77,7 @@ def _md_table(rows: Sequence[Mapping[str, Any]], first: Sequence[tuple[str, str]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in rows:
         cells = [str(row[k]) for k, _ in first]
-        cells += [_fmt(row[f"{k}_mean"], row[f"{k}_ci95"]) for k, _, _ in METRICS]
+        cells += [_fmt(row[k], row[f"{k}_ci95"]) for k, _, _ in METRICS]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

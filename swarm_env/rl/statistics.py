@@ -134,7 +134,8 @@ def confidence_interval(values: Sequence[float], level: float = 0.95) -> tuple[f
 
 
 def summarize(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
-    """Mean and 95 % CI half-width of every metric over ``records`` (one policy)."""
+    """Mean (column ``<metric>``) and 95 % CI half-width (``<metric>_ci95``) of every
+    metric over ``records`` (one policy)."""
     row: dict[str, Any] = {
         "policy": records[0].policy,
         "env_id": records[0].env_id,
@@ -143,7 +144,7 @@ def summarize(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
     }
     for key, _, _ in METRICS:
         mean, ci = confidence_interval([r.metrics[key] for r in records])
-        row[f"{key}_mean"] = mean
+        row[key] = mean
         row[f"{key}_ci95"] = ci
     return row
 

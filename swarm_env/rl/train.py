@@ -329,8 +329,10 @@ def train(
         ),
         info_logger(every=max(min(1000, total // 10), 1)),
     ]
+    from swarm_env.rl.networks import POLICIES
+
     model = algo_class(cfg.algo)(
-        run["policy"],
+        POLICIES.get(run["policy"], run["policy"]),
         venv,
         seed=seed,
         device="cpu",

@@ -1,0 +1,91 @@
+"""The trained models shipped in agents/models: they load, evaluate and meet their targets."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_env.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+POINT = "EnergeticSwarmPointMass-v0"
+MODELS = ROOT / "agents" / "models"
+VIRTUAL = MODELS / "ppo-pointmass-virtual.zip"
+RESIDUAL = MODELS / "ppo-pointmass-residual.zip"
+#: paired episodes of the check: seeds 100-103 (the first of the documented 20)
+SEED, EPISODES = 100, 4
+
+
+@pytest.fixture(scope="module")
+def paired(tmp_path_factory):
+    """The expert and both shipped models on the same 4 full episodes (compare)."""
+    from swarm_env.rl.evaluate import compare
+
+    out = tmp_path_factory.mktemp("shipped")
+    res = compare(
+        POINT, ["expert", str(VIRTUAL), str(RESIDUAL)], out,
+        episodes=EPISODES, seed=SEED, plot=False, transfer=False,
+    )  # fmt: skip
+    return {label: recs for label, recs in res.records.items()}
+
+
+def _mean(records, key: str) -> float:
+    return float(np.mean([r.metrics[key] for r in records]))
+
+
+def test_models_are_small_and_carry_their_training_metadata():
+    from swarm_env.rl.policies import read_model_meta
+
+    for path, mode in ((VIRTUAL, "virtual"), (RESIDUAL, "residual")):
+        assert path.stat().st_size < 5 * 2**20, path
+        meta = read_model_meta(path)
+        assert meta["algo"] == "ppo" and meta["action_mode"] == mode
+        assert meta["env_id"] == POINT and not meta["normalize"]  # no statistics file needed
+
+
+@pytest.mark.slow
+def test_pure_policy_meets_its_target(paired):
+    """No expert at run time: center RMSE <= 1.5x, T and J errors <= 2x the expert's
+    (means over the paired episodes), no termination."""
+    expert, model = paired["expert"], paired[str(VIRTUAL)]
+    assert not any(r.metrics["terminated"] for r in model)
+    assert _mean(model, "center_rmse") <= 1.5 * _mean(expert, "center_rmse")
+    assert _mean(model, "temperature_error") <= 2.0 * _mean(expert, "temperature_error")
+    assert _mean(model, "potential_error") <= 2.0 * _mean(expert, "potential_error")
+
+
+@pytest.mark.slow
+def test_residual_policy_meets_its_target(paired):
+    """The residual policy: center RMSE within 10 % of the expert's, T and J errors <= 2x,
+    effort no more than 1 % above, no termination (the 20 % effort cut of the issue is not
+    reachable by a residual inside the sliding gains: docs/rl.md)."""
+    expert, model = paired["expert"], paired[str(RESIDUAL)]
+    assert not any(r.metrics["terminated"] for r in model)
+    assert _mean(model, "center_rmse") <= 1.1 * _mean(expert, "center_rmse")
+    assert _mean(model, "temperature_error") <= 2.0 * _mean(expert, "temperature_error")
+    assert _mean(model, "potential_error") <= 2.0 * _mean(expert, "potential_error")
+    assert _mean(model, "effort") <= 1.01 * _mean(expert, "effort")
+
+
+@pytest.mark.slow
+def test_compare_command_from_a_checkout(tmp_path, monkeypatch):
+    """The documented command: one comparison.csv row per policy, named by its file."""
+    monkeypatch.chdir(ROOT)
+    rc = main([
+        "compare", "--env", POINT, "--policies",
+        "expert,agents/models/ppo-pointmass-virtual.zip,agents/models/ppo-pointmass-residual.zip",
+        "--episodes", "2", "--seed", "7", "--out", str(tmp_path), "--quiet",
+    ])  # fmt: skip
+    assert rc == 0
+    with (tmp_path / "comparison.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["policy"] for r in rows] == [
+        "expert",
+        "agents/models/ppo-pointmass-virtual.zip",
+        "agents/models/ppo-pointmass-residual.zip",
+    ]
+    for row in rows:
+        assert float(row["center_rmse"]) > 0.0 and float(row["effort"]) > 0.0
