@@ -359,7 +359,7 @@ def test_fit_recovers_a_plane_and_bound_is_upper():
         (["envelope", "--steady-fraction", "1.5"], "steady_fraction must be in (0, 1), got 1.5"),
         (["envelope", "--t-range", "20", "5"], "t_range must satisfy 0 < low < high"),
         (["envelope", "--address", "auto"], "--address auto needs --ray"),
-        (["envelope", "--tracking", "--amplitude-t", "6"], "amplitude_t=6.0 must be below"),
+        (["envelope", "--tracking", "--amplitude-t", "7.5"], "amplitude_t=7.5 must be below"),
         (["envelope", "--tracking", "--rates", "1", "2", "3"], "--rates takes pairs"),
         (["envelope-check", "--T", "10", "--J", "12", "--u-max", "0"], "u_max (N) must be"),
         (["envelope-check", "--T", "10", "--J", "12", "--u-max", "-3"], "got -3.0"),
@@ -367,8 +367,10 @@ def test_fit_recovers_a_plane_and_bound_is_upper():
         (["envelope-check", "--T", "1", "--J", "1", "--u-max", "3", "--fit", "nope.json"], "nope"),
     ],
 )
-def test_bad_input_names_the_value(argv, message, capsys):
-    assert main([*argv, "--quiet"] if argv[0] == "envelope" else argv) == 2
+def test_bad_input_names_the_value(argv, message, capsys, tmp_path):
+    if argv[0] == "envelope":
+        argv = [*argv, "--quiet", "--out", str(tmp_path)]
+    assert main(argv) == 2
     assert message in capsys.readouterr().err
 
 

@@ -36,14 +36,14 @@ DEFAULT_FIT: dict[str, float] = {"c0": 11.938, "c1": 0.8804, "c2": -0.8014}
 DEFAULT_BOUND: dict[str, float] = {"c0": 16.659, "c1": 0.8804, "c2": -0.8014}
 
 #: Fit (40) and its conservative version of the default tracking sweep.
-DEFAULT_TRACKING_FIT: dict[str, float] = {"c0": 13.0, "c1": 0.87, "c2": -0.78, "c3": 0.0, "c4": 0.0}
-DEFAULT_TRACKING_BOUND: dict[str, float] = {
-    "c0": 18.0,
-    "c1": 0.87,
-    "c2": -0.78,
-    "c3": 0.0,
-    "c4": 0.0,
+DEFAULT_TRACKING_FIT: dict[str, float] = {
+    "c0": 10.026,
+    "c1": 0.8819,
+    "c2": -0.8875,
+    "c3": 1.0424,
+    "c4": 0.2766,
 }
+DEFAULT_TRACKING_BOUND: dict[str, float] = {**DEFAULT_TRACKING_FIT, "c0": 13.928}
 
 
 def load_study(study: str | Path | dict[str, Any] | None) -> dict[str, Any] | None:

@@ -116,7 +116,7 @@ class _Measurement:
             "experimental": thr,
             "exact": exact,
             "rel_diff": (thr - exact) / thr,
-            "exact_t": float(self.transient.snapshot[2] + (arg + 1) * cfg.dt),
+            "exact_t": float(self.transient.snapshot[2] + arg * cfg.dt),
             "lower": res["lower"],
             "bracket_rel": res["bracket_rel"],
             "pinv_bound": self.pinv_bound,
