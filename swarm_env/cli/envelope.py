@@ -216,8 +216,9 @@ def _print_check(res: dict[str, Any], source: str) -> None:
         extra = f"; measured grid, interpolated: {grid:.2f} N" if grid is not None else ""
         print(f"threshold estimate (fit): {res['threshold']:.2f} N{extra}")
     verdict = "INSIDE" if res["inside_bound"] else "OUTSIDE"
+    eq = "(40)" if "c3" in b else "(38)"
     print(
-        f"u_max = {res['u_max']:g} N, margin = {res['margin']:+.2f} N -> {verdict} the bound (38)"
+        f"u_max = {res['u_max']:g} N, margin = {res['margin']:+.2f} N -> {verdict} the bound {eq}"
     )
     if res["extrapolated"]:
         print("note: the point lies outside the fitted grid; the bound is extrapolated")
@@ -226,9 +227,10 @@ def _print_check(res: dict[str, Any], source: str) -> None:
         w0, w1 = sim["window_s"]
         state = "feasible" if sim["feasible"] else "INFEASIBLE"
         n = len(sim["initial_conditions"])
+        runs = f"{n} initial condition{'s' if n > 1 else ''}"
         print(
-            f"simulation (QP, |u| <= {res['u_max']:g} N over {w0:.2f}-{w1:.2f} s, {n} initial "
-            f"conditions): {state}, {sim['infeasible_steps']} infeasible steps of {sim['steps']}"
+            f"simulation (QP, |u| <= {res['u_max']:g} N over {w0:.2f}-{w1:.2f} s, {runs}): "
+            f"{state}, {sim['infeasible_steps']} infeasible steps of {sim['steps']}"
         )
         if sim["feasible"] != res["inside_bound"]:
             print(
