@@ -43,7 +43,10 @@ def bench_envelope(
     -------
     dict
         ``rows`` (per worker count: ``wall_s``, ``speedup``, ``pool_efficiency``,
-        load averages), per-phase CPU seconds and LP/QP counts of the last run.
+        ``process_s`` and ``cores_obtained`` (CPU the workers got, and per wall
+        second), load averages, and ``speedup_own_cores``, the speed-up had each
+        worker had a core: the CPU time per run over workers x pool efficiency),
+        per-phase seconds and LP/QP counts of the last run.
     """
     from swarm_env.studies.envelope import EnvelopeConfig, run_envelope
 
@@ -67,12 +70,19 @@ def bench_envelope(
                 "workers": w,
                 "wall_s": wall,
                 "pool_efficiency": last["timing"]["cpu_s"] / (w * wall),
+                # CPU the workers got: below w x wall when other jobs share the cores
+                "process_s": last["timing"]["process_s"],
+                "cores_obtained": last["timing"]["process_s"] / wall,
                 "load_before": load,
                 "load_after": os.getloadavg()[0],
             }
         )
     for r in rows:
         r["speedup"] = rows[0]["wall_s"] / r["wall_s"]
+        # the same ratio had every worker had a core of its own (CPU-bound work)
+        r["speedup_own_cores"] = (rows[0]["process_s"] / rows[0]["pool_efficiency"]) / (
+            r["process_s"] / (r["workers"] * r["pool_efficiency"])
+        )
     assert last is not None
     tm = last["timing"]
     return {
@@ -96,13 +106,15 @@ def format_bench(result: dict[str, Any]) -> str:
     lines = [
         f"envelope sweep: {result['points']} points ({result['grid']}x{result['grid']}), "
         f"{result['initial_conditions']} initial conditions each; {result['cores']} cores",
-        "workers   wall (s)   speed-up   pool efficiency   load avg before/after",
+        "workers   wall (s)   speed-up   pool efficiency   cores obtained   load avg before/after"
+        "   speed-up with a core per worker",
     ]
     for r in result["rows"]:
         lines.append(
             f"{r['workers']:7d} {r['wall_s']:10.1f} {r['speedup']:10.2f}"
-            f" {100 * r['pool_efficiency']:16.1f} %"
+            f" {100 * r['pool_efficiency']:16.1f} % {r['cores_obtained']:15.2f}"
             f"   {r['load_before']:.2f} / {r['load_after']:.2f}"
+            f" {r['speedup_own_cores']:16.2f}"
         )
     cpu = result["cpu_s"]
     other = result["trial_s"] - result["qp_s"]
