@@ -23,12 +23,13 @@ EnergeticSwarmPointMass-v0:
   eval_freq: 100000
   n_eval_episodes: 16            # seeds seed + 1000 ... (not the reported ones)
   eval_select: targets           # best return among evaluations within these ratios
-  eval_limits: {center_rmse: 1.3, temperature_error: 1.7, potential_error: 1.7}
+  # PPO steps that let J drift are not kept (the reward hardly sees J errors of 0.01 m^2)
+  eval_limits: {center_rmse: 1.3, temperature_error: 1.7, potential_error: 3.0}
   checkpoint_freq: 250000
   n_steps: 256
   batch_size: 2048
   n_epochs: 5
-  learning_rate: 1.0e-5
+  learning_rate: 3.0e-6
   gamma: 0.99
   gae_lambda: 0.95
   clip_range: 0.1

@@ -228,6 +228,7 @@ _PRETRAIN: dict[str, Check] = {
     "action_weights": _floats,
     "polish_epochs": _integer(0),
     "polish_learning_rate": _real(0.0, low_open=True),
+    "refit_head": _boolean,
     "critic_steps": _integer(0),
 }
 

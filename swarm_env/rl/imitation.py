@@ -52,6 +52,10 @@ class CloneConfig:
     polish_epochs : int
         Extra passes over all data after the last round, at ``polish_learning_rate``.
     polish_learning_rate : float
+    refit_head : bool
+        Finally solve the linear action head by weighted least squares on all data
+        (float64 normal equations with a small ridge): the exact optimum of the last
+        layer for the learned features, without Adam's step-size jitter.
     critic_steps : int
         PPO steps with the actor frozen after cloning (0: none).
     """
@@ -66,6 +70,7 @@ class CloneConfig:
     action_weights: Sequence[float] | None = None
     polish_epochs: int = 0
     polish_learning_rate: float = 1e-4
+    refit_head: bool = False
     critic_steps: int = 0
 
 
@@ -188,7 +193,49 @@ def clone_expert(
                 "wall_time_s": time.perf_counter() - t0,
             }
         )
+    if cfg.refit_head:
+        residual = refit_action_head(model.policy, np.concatenate(data_obs),
+                                     np.concatenate(data_act))  # fmt: skip
+        history.append(
+            {
+                "round": "refit_head",
+                "samples": int(sum(len(o) for o in data_obs)),
+                "action_rmse": residual,
+                "wall_time_s": time.perf_counter() - t0,
+            }
+        )
     return history
+
+
+def refit_action_head(
+    policy: Any, obs: np.ndarray, target: np.ndarray, ridge: float = 1e-8
+) -> list[float]:
+    """Least-squares refit of the policy's linear action head on ``(obs, target)``.
+
+    The actor's latent features ``h(obs)`` stay; ``action_net`` becomes the solution of
+    ``min |[h, 1] W - target|^2 + ridge |W|^2`` per action entry (float64).
+
+    Returns
+    -------
+    list of float
+        RMS error per action entry after the refit.
+    """
+    import torch
+
+    with torch.no_grad():
+        obs_t = torch.as_tensor(obs)
+        features = policy.extract_features(obs_t, policy.pi_features_extractor)
+        latent = policy.mlp_extractor.forward_actor(features).double().numpy()
+    design = np.hstack([latent, np.ones((len(latent), 1))])
+    gram = design.T @ design
+    gram[np.diag_indices_from(gram)] += ridge * len(design)
+    coef = np.linalg.solve(gram, design.T @ target.astype(np.float64))
+    head = policy.action_net
+    with torch.no_grad():
+        head.weight.copy_(torch.as_tensor(coef[:-1].T, dtype=head.weight.dtype))
+        head.bias.copy_(torch.as_tensor(coef[-1], dtype=head.bias.dtype))
+    err = design @ coef - target
+    return [float(v) for v in np.sqrt(np.mean(err**2, axis=0))]
 
 
 def warm_up_critic(model: Any, steps: int, callback: Any = None) -> None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -72,6 +72,7 @@ def plot_learning_curves(
     *,
     expert: Mapping[str, float] | None = None,
     title: str = "",
+    return_of: Collection[str] | None = None,
 ) -> Path:
     """Evaluation return and center RMSE against training steps, one line per run.
 
@@ -84,6 +85,9 @@ def plot_learning_curves(
     expert : mapping, optional
         The expert's ``return`` and ``center_rmse`` on the same evaluation episodes,
         drawn as dashed horizontal lines.
+    return_of : collection of str, optional
+        The labels whose return is drawn (default all; a run evaluated with other reward
+        weights has returns on another scale).
     """
     import csv
 
@@ -98,6 +102,9 @@ def plot_learning_curves(
             rows = list(csv.DictReader(fh))
         steps = np.array([float(r["timesteps"]) for r in rows])
         for ax, key in zip(axes, ("return", "center_rmse"), strict=True):
+            if key == "return" and return_of is not None and label not in return_of:
+                ax.plot([], [], label=label)  # keeps the colours of the two panels alike
+                continue
             ax.plot(steps, [float(r[key]) for r in rows], marker="o", ms=3, lw=1.2, label=label)
     if expert is not None:
         for ax, key in zip(axes, ("return", "center_rmse"), strict=True):
