@@ -112,7 +112,8 @@ def format_bench(result: dict[str, Any]) -> str:
     for r in result["rows"]:
         lines.append(
             f"{r['workers']:7d} {r['wall_s']:10.1f} {r['speedup']:10.2f}"
-            f" {100 * r['pool_efficiency']:16.1f} % {r['cores_obtained']:15.2f}"
+            f" {100 * r['pool_efficiency']:16.1f} % {r['cores_obtained']:8.2f}"
+            f" ({r['process_s']:.1f} s CPU)"
             f"   {r['load_before']:.2f} / {r['load_after']:.2f}"
             f" {r['speedup_own_cores']:16.2f}"
         )

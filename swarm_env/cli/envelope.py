@@ -161,6 +161,7 @@ def _bench_module():
 
 def _cmd_envelope(args: argparse.Namespace) -> int:
     from swarm_env.studies.envelope import run_envelope, run_tracking_envelope
+    from swarm_env.studies.sweep import write_json_atomic
 
     if args.address is not None and not args.ray:
         raise InvalidValueError(f"--address {args.address} needs --ray")
@@ -177,6 +178,8 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
             config, workers=workers, out=out / "bench", progress=not args.quiet
         )
         print(bench.format_bench(result))
+        path = write_json_atomic(out / "bench" / "bench.json", result)
+        print(f"wrote bench: {path}")
         return 0
     run = run_tracking_envelope if args.tracking else run_envelope
     summary = run(
