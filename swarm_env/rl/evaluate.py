@@ -169,8 +169,12 @@ def compare(
         agents = {s.label: make_agent(s) for s in specs}
         for s in specs:  # spaces and action modes before any episode
             agents[s.label].start(runner.env(s.action_mode), seed)
+        # the training env's keywords, but the env's default reward weights (a run may
+        # have trained on others): returns on both envs are then comparable
         sources = {
-            s.meta["env_id"]: s.meta.get("env_kwargs") or {}
+            s.meta["env_id"]: {
+                k: v for k, v in (s.meta.get("env_kwargs") or {}).items() if k != "reward_weights"
+            }
             for s in specs
             if transfer and s.kind == "model" and s.meta["env_id"] != env_id
         }
