@@ -181,9 +181,9 @@ def test_bad_env_kwargs_fail_before_training(tmp_path, capsys):
 def test_agents_import_neither_sb3_nor_torch():
     code = (
         "import sys, argparse\n"
-        "import swarm_env.rl, swarm_env.rl.cli, swarm_env.rl.evaluate\n"
+        "import swarm_env.rl, swarm_env.cli.rl, swarm_env.rl.evaluate\n"
         "import swarm_env.rl.grid, swarm_env.rl.sbs, swarm_env.rl.policies\n"
-        "p = argparse.ArgumentParser(); swarm_env.rl.cli.register(p.add_subparsers())\n"
+        "p = argparse.ArgumentParser(); swarm_env.cli.rl.register(p.add_subparsers())\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('torch', "
         "'stable_baselines3'))\n"
         "assert not bad, bad[:5]\n"

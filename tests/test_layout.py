@@ -157,10 +157,17 @@ def test_layer_rules_catch_a_violation():
         GRAPH["swarm_env.allocation"].discard("swarm_env.core.simulation")
 
 
-@pytest.mark.parametrize("name", sorted(MODULES))
-def test_module_length(name):
-    lines = MODULES[name].read_text().count("\n")
-    assert lines <= MAX_LINES, f"{name} has {lines} lines (at most {MAX_LINES})"
+BENCHMARKS = sorted((ROOT / "benchmarks").glob("*.py"))
+
+
+@pytest.mark.parametrize(
+    "path",
+    sorted(MODULES.values()) + BENCHMARKS,
+    ids=lambda p: p.relative_to(ROOT).as_posix(),
+)
+def test_module_length(path):
+    lines = path.read_text().count("\n")
+    assert lines <= MAX_LINES, f"{path.relative_to(ROOT)} has {lines} lines (at most {MAX_LINES})"
 
 
 def test_numpy_layers_never_import_the_engine_or_anything_above():

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from swarm_env.cli import envelope as envelope_cli
 from swarm_env.cli.args import int_at_least, positive_float
-from swarm_env.rl import cli as agents_cli
+from swarm_env.cli import rl as agents_cli
 
 __all__ = ["main", "build_parser"]
 

@@ -1,18 +1,18 @@
 """RL baselines for the swarm envs: stable-baselines3 training, paired comparison, grids.
 
 =====================  =============================================================
-:mod:`.config`         YAML configurations (``configs/ppo.yaml``, ``configs/sac.yaml``)
+:mod:`.config`         YAML configurations (``agents/*.yml``, package data ``swarm_env.agents``)
 :mod:`.train`          :func:`train`: PPO / SAC with VecNormalize, eval, checkpoints
 :mod:`.policies`       expert, zero, random and saved-model policies
 :mod:`.evaluate`       :func:`compare`: paired episodes, metrics, tables, plots
 :mod:`.sbs`            :func:`side_by_side_video`: expert and agent, same start
 :mod:`.grid`           :func:`run_grid`: (algo, seed, mode) runs via ``run_sweep``
-:mod:`.cli`            ``energetic-swarm train | compare | grid | sbs-video``
 =====================  =============================================================
 
 Importing this package imports neither stable-baselines3 nor torch (the ``rl``
-extra); they are loaded by :func:`train` and when a saved model is evaluated. See
-``docs/rl.md``.
+extra); they are loaded by :func:`train` and when a saved model is evaluated. The
+commands ``energetic-swarm train | compare | grid | sbs-video`` are in
+:mod:`swarm_env.cli.rl`. See ``docs/rl.md``.
 """
 
 from __future__ import annotations

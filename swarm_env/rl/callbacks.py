@@ -24,7 +24,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from swarm_env.envs.expert import ExpertPolicy
 from swarm_env.envs.vector import PointMassVectorEnv
-from swarm_env.rl.rollouts import EpisodeRecord
+from swarm_env.rl.records import EpisodeRecord
 from swarm_env.rl.statistics import episode_metrics
 
 __all__ = ["CurveCallback", "batched_episodes", "info_logger", "save_stats_callback"]

@@ -42,6 +42,7 @@ __all__ = [
     "ENV_IDS",
     "RUN_KEYS",
     "TrainConfig",
+    "algo_class",
     "check_algo",
     "check_env_id",
     "config_path",
@@ -542,3 +543,10 @@ def load_config(
     if full_run["eval_select"] == "targets" and env_id != "EnergeticSwarmPointMass-v0":
         raise ConfigError(f"{where}: eval_select 'targets' needs EnergeticSwarmPointMass-v0")
     return TrainConfig(algo, env_id, action_mode, full_run, hyper, str(file))
+
+
+def algo_class(algo: str) -> Any:
+    """The stable-baselines3 class of ``algo`` (imports SB3)."""
+    from stable_baselines3 import PPO, SAC
+
+    return {"ppo": PPO, "sac": SAC}[algo]

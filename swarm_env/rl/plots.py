@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from swarm_env.rl.rollouts import EpisodeRecord
+    from swarm_env.rl.records import EpisodeRecord
 
 __all__ = ["plot_errors", "plot_learning_curves"]
 

@@ -252,7 +252,7 @@ class _Random:
 
 class _Model:
     def __init__(self, spec: PolicySpec) -> None:
-        from swarm_env.rl.train import algo_class
+        from swarm_env.rl.config import algo_class
 
         assert spec.path is not None and spec.meta is not None
         self.spec = spec

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env.rl.plots import plot_errors
-from swarm_env.rl.rollouts import EpisodeRecord
+from swarm_env.rl.records import EpisodeRecord
 from swarm_env.rl.statistics import METRICS, confidence_interval, summarize
 
 __all__ = ["transfer_rows", "write_outputs"]

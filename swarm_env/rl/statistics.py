@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from swarm_env.rl.rollouts import EpisodeRecord
+    from swarm_env.rl.records import EpisodeRecord
 
 __all__ = [
     "METRICS",

@@ -30,11 +30,11 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.rl.config import ACTIVATIONS, TrainConfig, load_config
+from swarm_env.rl.config import ACTIVATIONS, TrainConfig, algo_class, load_config
 from swarm_env.rl.envs import env_signature, make_env
 from swarm_env.validation import integer, positive_int
 
-__all__ = ["META_KEY", "TrainResult", "algo_class", "build_config", "train"]
+__all__ = ["META_KEY", "TrainResult", "build_config", "train"]
 
 #: Attribute of the saved SB3 model holding what evaluation needs to know (JSON-able).
 META_KEY = "swarm_env_meta"
@@ -58,13 +58,6 @@ class TrainResult:
     model_path: Path
     best_model_path: Path | None
     summary: dict[str, Any]
-
-
-def algo_class(algo: str) -> Any:
-    """The stable-baselines3 class of ``algo`` (imports SB3)."""
-    from stable_baselines3 import PPO, SAC
-
-    return {"ppo": PPO, "sac": SAC}[algo]
 
 
 class _EnvFactory:
