@@ -683,3 +683,32 @@ def test_point_mass_env_pickles_and_the_copy_steps_exactly_like_the_original(act
             break
     env.close()
     copy.close()
+
+
+def test_point_mass_safety_option_keeps_members_apart_and_is_counted():
+    """safety=True: barrier rows act, no pair closes below the barrier distance, and the
+    plain env on the same seed is a different (unconstrained) closed loop."""
+    from swarm_env.scenarios.wmr_circle import DEFAULT_SAFETY
+
+    safe = gymnasium.make(POINT, safety=True)
+    plain = gymnasium.make(POINT)
+    expert_safe, expert_plain = ExpertPolicy(safe), ExpertPolicy(plain)
+    rows, closest, differs = 0, np.inf, False
+    obs_s, _ = safe.reset(seed=3)
+    obs_p, _ = plain.reset(seed=3)
+    for _ in range(300):
+        obs_s, _, term, trunc, info = safe.step(expert_safe.predict(obs_s)[0])
+        obs_p, _, _, _, info_p = plain.step(expert_plain.predict(obs_p)[0])
+        assert not (term or trunc) and np.isfinite(obs_s).all()
+        rows += info["safety_rows"]
+        closest = min(closest, info["min_distance"])
+        differs |= not np.array_equal(obs_s, obs_p)
+        assert info_p["safety_rows"] == 0
+    assert rows > 0 and differs
+    assert closest >= DEFAULT_SAFETY.distance - 0.02, closest
+    with pytest.raises(ValueError, match="safety"):
+        gymnasium.make(POINT, safety="yes")
+    with pytest.raises(ValueError, match="plain allocation"):
+        gymnasium.make_vec(POINT, num_envs=2, vectorization_mode="vector_entry_point", safety=True)
+    safe.close()
+    plain.close()

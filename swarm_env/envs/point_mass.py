@@ -9,10 +9,13 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from swarm_env.core.references import Reference
+from swarm_env.core.safety import SafetyConfig
 from swarm_env.core.simulation import SwarmSimulation
 from swarm_env.envs.base import SwarmEnvBase
 from swarm_env.envs.spec import PALETTE, PlantStep
 from swarm_env.envs.tasks import TASKS, circle_task, regulation_task
+from swarm_env.errors import InvalidValueError
+from swarm_env.scenarios.wmr_circle import DEFAULT_SAFETY
 from swarm_env.validation import check_options, choice, positive_int
 
 __all__ = ["EnergeticSwarmPointMassEnv"]
@@ -28,6 +31,7 @@ _MAKE_OPTIONS = (
     "reward_weights",
     "arena_radius",
     "collision_distance",
+    "safety",
     "width",
     "height",
 )
@@ -160,8 +164,13 @@ class EnergeticSwarmPointMassEnv(SwarmEnvBase):
     ``gymnasium.make("EnergeticSwarmPointMass-v0", task="circle", num_members=None,
     dim=2, render_mode=None, action_mode="virtual", residual_scale=0.25,
     compute_min_bound=False, reward_weights=None, arena_radius=20.0,
-    collision_distance=0.4, width=320, height=320)``. ``num_members`` defaults to the
-    task's (6 / 20); the circle needs ``dim >= 2``. ``render_mode="rgb_array"`` draws
+    collision_distance=0.4, safety=None, width=320, height=320)``. ``num_members``
+    defaults to the task's (6 / 20); the circle needs ``dim >= 2``. ``safety=True`` adds
+    the robots' pairwise collision barriers and acceleration limits
+    (:data:`~swarm_env.scenarios.wmr_circle.DEFAULT_SAFETY`) to the allocation, or pass a
+    :class:`~swarm_env.core.safety.SafetyConfig`; None / False keep the paper's plain
+    allocation (the default, on which the shipped models were trained); ``info`` then
+    carries ``safety_rows``. ``render_mode="rgb_array"`` draws
     the members (coloured dots), the desired path (grey), the desired center (white
     ring) and the swarm center with its recent path (black), first two axes, ``width``
     x ``height`` pixels (PIL). Unknown keywords raise ``TypeError`` listing the valid
@@ -185,6 +194,7 @@ class EnergeticSwarmPointMassEnv(SwarmEnvBase):
         reward_weights: Mapping[str, float] | None = None,
         arena_radius: float = 20.0,
         collision_distance: float = 0.4,
+        safety: bool | SafetyConfig | None = None,
         width: int = 320,
         height: int = 320,
         **unknown: Any,
@@ -205,6 +215,16 @@ class EnergeticSwarmPointMassEnv(SwarmEnvBase):
             arena_radius=arena_radius,
             collision_distance=collision_distance,
         )
+        if safety is None or safety is False:
+            self.safety = None
+        elif safety is True:
+            self.safety = DEFAULT_SAFETY
+        elif isinstance(safety, SafetyConfig):
+            self.safety = safety
+        else:
+            raise InvalidValueError(
+                f"safety must be True, False, a SafetyConfig or None, got {safety!r}"
+            )
         self.width = positive_int("width", width, 16)
         self.height = positive_int("height", height, 16)
         self._sim: SwarmSimulation | None = None
@@ -221,6 +241,7 @@ class EnergeticSwarmPointMassEnv(SwarmEnvBase):
             dt=self.dt,
             allocation="pinv" if task.bounds is None else "qp",
             bounds=task.bounds,
+            safety=self.safety,
         )
         self._sim.reset(x, v)
 
@@ -228,7 +249,12 @@ class EnergeticSwarmPointMassEnv(SwarmEnvBase):
         assert self._sim is not None
         rec = self._sim.step()
         return PlantStep(
-            rec.u, rec.control.nu, rec.allocation, rec.bound, rec.evaluation.effectiveness, {}
+            rec.u,
+            rec.control.nu,
+            rec.allocation,
+            rec.bound,
+            rec.evaluation.effectiveness,
+            {"safety_rows": int(rec.safety_rows)},
         )
 
     def _plant_state(self) -> tuple[np.ndarray, np.ndarray, float]:

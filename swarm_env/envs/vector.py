@@ -66,7 +66,8 @@ class PointMassVectorEnv(VectorEnv):
     **kwargs
         The single env's keywords (``task``, ``num_members``, ``dim``, ``action_mode``,
         ``residual_scale``, ``reward_weights``, ``arena_radius``, ``collision_distance``);
-        checked by it. ``render_mode`` must be None and ``compute_min_bound`` False.
+        checked by it. ``render_mode`` must be None, ``compute_min_bound`` False and
+        ``safety`` None (the barrier QP is not batched).
 
     Attributes
     ----------
@@ -91,6 +92,11 @@ class PointMassVectorEnv(VectorEnv):
             raise InvalidValueError("PointMassVectorEnv does not render: use render_mode=None")
         if kwargs.get("compute_min_bound"):
             raise InvalidValueError("PointMassVectorEnv does not support compute_min_bound=True")
+        if kwargs.get("safety") not in (None, False):
+            raise InvalidValueError(
+                "PointMassVectorEnv steps the paper's plain allocation only; for safety="
+                f"{kwargs['safety']!r} use vectorization_mode='sync' or 'async'"
+            )
         self.template = env = EnergeticSwarmPointMassEnv(**kwargs)
         self.task = task = env.task
         self.metadata = {"autoreset_mode": self.autoreset_mode, "render_modes": []}
