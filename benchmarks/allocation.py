@@ -94,6 +94,7 @@ def bench_allocation(
     seed: int = 0,
     lp_repeats: int | None = None,
     cold_repeats: int | None = None,
+    safety: bool = True,
 ) -> list[dict[str, float | int | str]]:
     """Time the allocation laws on rollout-like effectiveness matrices (2-D swarm).
 
@@ -124,6 +125,8 @@ def bench_allocation(
         Seed of ``numpy.random.default_rng``.
     lp_repeats, cold_repeats : int, optional
         Calls for the slower LP / cold measurements (default ``min(repeats, 50)``).
+    safety : bool
+        Also time the safe allocation (:func:`bench_safety`, keys ``safety_*``).
 
     Returns
     -------
@@ -138,7 +141,11 @@ def bench_allocation(
     rng = np.random.default_rng(seed)
     n_slow = min(repeats, 50) if lp_repeats is None else lp_repeats
     n_cold = min(repeats, 50) if cold_repeats is None else cold_repeats
-    return [_bench_size(int(M), repeats, n_slow, n_cold, rng) for M in sizes]
+    rows = [_bench_size(int(M), repeats, n_slow, n_cold, rng) for M in sizes]
+    if safety:
+        for row, extra in zip(rows, bench_safety(sizes, min(repeats, 120)), strict=True):
+            row.update({f"safety_{key}": val for key, val in extra.items() if key != "M"})
+    return rows
 
 
 def _bench_size(
@@ -232,4 +239,99 @@ def format_table(rows: Sequence[dict[str, float | int | str]]) -> str:
             f"M={row['M']}: active-bound statuses {row['active_status']}; "
             f"max residual {row['max_residual']:.1e}"
         )
+    for row in rows:
+        if "safety_safe_us" in row:
+            lines.append(
+                f"M={row['M']} safe allocation (pairwise barrier rows, point-mass rollout): "
+                f"{row['safety_rows']:.0f} rows built in {row['safety_rows_us']:.1f} "
+                f"us; QP {row['safety_safe_us']:.1f} us (mean {row['safety_safe_mean_us']:.1f}) "
+                f"vs {row['safety_plain_us']:.1f} us without rows "
+                f"({row['safety_safe/plain']:.2f}x); {row['safety_statuses']}"
+            )
     return "\n".join(lines)
+
+
+def _safety_rollout(M: int, steps: int, seed: int = 0):
+    """Allocation problems of a point-mass regulation rollout with the safe allocation.
+
+    M members in a ball 1 m apart at least, T and J held at their initial values (so the
+    plain bounded QP stays feasible at every M), bounds of 25 N and barriers at 0.6 m (no
+    acceleration limit: packed at 1 m, a hundred members' repulsion alone exceeds the
+    robots' 10 m/s^2); returns the recorded ``(B, nu, lo, hi, G, h, x, v,
+    a_free)`` of every step (``G``, ``h`` None when no row can bind).
+    """
+    from swarm_env.core.model import SwarmModel
+    from swarm_env.core.params import SwarmParams
+    from swarm_env.core.references import Reference
+    from swarm_env.core.safety import (
+        SafetyConfig,
+        barrier_rows,
+        free_acceleration,
+    )
+    from swarm_env.core.simulation import SwarmSimulation, initial_state
+
+    params = SwarmParams(num_members=M)
+    model = SwarmModel(params)
+    cfg = SafetyConfig(distance=0.6, rate=3.0)
+    rng = np.random.default_rng(seed)
+    x0, v0 = initial_state(M, 2, rng, radius=1.2 * np.sqrt(M), min_distance=1.0)
+    out0 = model.outputs(x0, v0)
+    sim = SwarmSimulation(
+        model, Reference.regulation(out0.temperature, out0.potential, 2), dt=1 / 60,
+        allocation="qp", bounds=25.0, safety=cfg,
+    )  # fmt: skip
+    sim.reset(x0, v0)
+    problems = []
+    for _ in range(steps):
+        ev = model.evaluate(sim.x, sim.v)
+        nu = sim.controller.compute(ev, sim.reference.sample(sim.t)).nu
+        a_free = free_acceleration(
+            model.gain, model.damping_rate, params.mass, sim.v, ev.interaction, None
+        )
+        lo, hi = np.full(2 * M, -25.0), np.full(2 * M, 25.0)
+        rows = barrier_rows(sim.x, sim.v, a_free, model.gain, cfg, lo, hi)
+        G, h = (None, None) if rows is None else rows[:2]
+        problems.append((ev.effectiveness, nu, lo, hi, G, h, sim.x.copy(), sim.v.copy(), a_free))
+        sim.step()
+    return problems, cfg, model.gain
+
+
+def bench_safety(
+    sizes: Sequence[int] = (6, 20, 100), steps: int = 120
+) -> list[dict[str, float | int | str]]:
+    """The safe allocation (barrier rows) against the plain QP on the same problems.
+
+    For each ``M``, the problems of a point-mass rollout (:func:`_safety_rollout`) are
+    solved by a warm :class:`QPAllocator` with the rows (``safe_us``) and without them
+    (``plain_us``); ``rows_us`` is the cost of
+    building the rows (:func:`swarm_env.core.safety.barrier_rows`), ``rows`` their median
+    number per step. Medians in microseconds.
+    """
+    return [_bench_safety_size(int(M), steps) for M in sizes]
+
+
+def _bench_safety_size(M: int, steps: int) -> dict[str, float | int | str]:
+    from swarm_env.core.safety import barrier_rows
+
+    problems, cfg, gain = _safety_rollout(M, steps)
+    m, k = problems[0][0].shape
+    safe, plain = QPAllocator(m, k), QPAllocator(m, k)
+    safe_t, safe_res = _time_calls(
+        lambda i: safe.solve(*problems[i][:4], G=problems[i][4], h=problems[i][5]), steps
+    )
+    plain_t, _ = _time_calls(lambda i: plain.solve(*problems[i][:4]), steps)
+    build_t, _ = _time_calls(
+        lambda i: barrier_rows(*problems[i][6:9], gain, cfg, *problems[i][2:4]), steps
+    )
+    counts = Counter(f"{r.status}/{r.method}" for r in safe_res)
+    rows = [0 if p[4] is None else p[4].shape[0] for p in problems]
+    return {
+        "M": M,
+        "rows": float(np.median(rows)),
+        "rows_us": float(np.median(build_t)),
+        "plain_us": float(np.median(plain_t)),
+        "safe_us": float(np.median(safe_t)),
+        "safe_mean_us": float(np.mean(safe_t)),
+        "safe/plain": float(np.median(safe_t) / np.median(plain_t)),
+        "statuses": ", ".join(f"{key}:{c}" for key, c in sorted(counts.items())),
+    }

@@ -275,3 +275,57 @@ def test_render_to_video(tmp_path, world):
             writer.append(render_frame(world, camera, overlay={"t": 0.1 * k}))
     back = read_mp4(path)
     assert len(back) == 4 and back[0].shape == (360, 480, 3)
+
+
+# ---------------------------------------------------------------- presets and overlay
+def _robot_pixels(image, colors):
+    return sum(int(color_mask(image, c, tol=30).sum()) for c in colors)
+
+
+def test_follow_preset_shows_the_robots_larger_and_all_in_view(world):
+    from swarm_env.output.render import camera_preset
+
+    positions, headings = swarm_layout()
+    world.reset(positions, headings)
+    center = positions.mean(axis=0)
+    spread = float(np.max(np.linalg.norm(positions - center, axis=1))) + 0.8
+    follow = camera_preset("follow", center=center, view_radius=9.5, spread=spread)
+    overview = camera_preset("overview", center=center, view_radius=9.5)
+    near = render_frame(world, follow)
+    far = render_frame(world, overview)
+    assert _robot_pixels(near, world.robot_colors) > 4 * _robot_pixels(far, world.robot_colors)
+    pixels, visible = follow.project(positions)
+    assert visible.all()
+    assert np.all((pixels >= 0) & (pixels < [follow.width, follow.height]))
+    # an oblique view: the wheels (dark, 0.15 grey) show beside the chassis
+    assert color_mask(near, (38, 38, 38), tol=40).sum() > 30
+    with pytest.raises(ValueError, match="camera must be one of"):
+        camera_preset("drone", center=center, view_radius=9.5)
+
+
+def test_paths_are_drawn_under_the_robots(world):
+    positions, headings = swarm_layout()
+    world.reset(positions, headings)
+    camera = Camera.framing((0.0, 0.0), 9.0)
+    plain = render_frame(world, camera)
+    through = [(np.array([positions[0] - [1, 0], positions[0] + [1, 0]]), (255, 0, 255), 6)]
+    image = render_frame(world, camera, paths=through)
+    col, row = camera.project(positions[:1])[0][0].astype(int)
+    # the robot's own pixels are unchanged, the ground beside it is painted
+    assert np.array_equal(image[row, col], plain[row, col])
+    left = camera.project(positions[:1] - [0.8, 0])[0][0].astype(int)
+    assert np.abs(image[left[1], left[0]].astype(int) - (255, 0, 255)).max() < 10
+
+
+@pytest.mark.parametrize(("width", "height"), [(480, 360), (1280, 720)])
+def test_overlay_text_is_legible_at_the_video_sizes(world, width, height):
+    camera = Camera.framing((0.0, 0.0), 9.0, width=width, height=height)
+    world.reset(*swarm_layout())
+    plain = render_frame(world, camera)
+    image = render_frame(world, camera, overlay={"T": "1.00 (target 1)"}, caption="legend")
+    bright = np.argwhere((image.min(axis=2) > 240) & (plain.min(axis=2) < 240))
+    top = bright[bright[:, 0] < height // 3]
+    glyph_height = top[:, 0].max() - top[:, 0].min() + 1  # "T = 1.00 (target 1)"
+    assert glyph_height >= 0.035 * height  # >= 12 px at 360 rows, 25 px at 720
+    assert glyph_height <= 0.08 * height
+    assert (bright[:, 0] > height * 0.9).any()  # the caption at the bottom

@@ -22,6 +22,9 @@ from swarm_env.validation import integer, positive_float
 
 __all__ = ["QPAllocator"]
 
+# Rounds of constraint generation before the last answer is returned as it is.
+_MAX_ROUNDS = 8
+
 
 class QPAllocator:
     """Reusable, warm-started bounded allocator.
@@ -196,10 +199,12 @@ class QPAllocator:
         if rows is None and not boxed:
             status = "rank_deficient" if rank_deficient else "unconstrained"
             return AllocationResult(u_p, status, res_p, 0, "pinv", res_p <= tol)
+        violated = None if rows is None else rows[0] @ u_p > rows[1]
         if res_p > tol:
             # nu is outside range(B): no u at all, let alone a bounded one, reaches it.
-            return self._fallback(B, nu, lo, hi, u_p, tol, 0, rows, box_ok=False)
-        violated = None if rows is None else rows[0] @ u_p > rows[1]
+            if rows is None:
+                return self._fallback(B, nu, lo, hi, u_p, tol, 0, None)
+            return self._generate(B, nu, nu, lo, hi, u_p, tol, rows, violated, fallback=True)
         if within(u_p, lo, hi) and (rows is None or not violated.any()):
             # Nothing active at the unconstrained optimum => it is the QP optimum.
             self._ws = None
@@ -215,7 +220,7 @@ class QPAllocator:
             if found is not None:
                 return self._optimal(*found[:2], 0, "working_set", found[2], rows)
         if rows is not None:
-            return self._solve_rows(B, nu, target, lo, hi, u_p, tol, rows)
+            return self._generate(B, nu, target, lo, hi, u_p, tol, rows, violated)
         if self._ray is not None:
             if farkas_residual_bound(B, target, lo, hi, self._ray) - slack > tol:
                 # Last call's infeasibility proof still holds: no need for the main QP.
@@ -354,6 +359,45 @@ class QPAllocator:
         if rows is not None:
             act = rows[0] @ u >= rows[1] - 1e-7 * max(1.0, float(np.max(np.abs(rows[1]))))
         return self._exact(B, nu, lo, hi, at_lo, at_hi, rows, act, tol)
+
+    def _generate(
+        self, B, nu, target, lo, hi, u_p, tol, rows, start, *, fallback: bool = False
+    ) -> AllocationResult:
+        """Rows by constraint generation: solve with the rows known to matter, add the
+        ones the answer violates, repeat.
+
+        An answer that is optimal with a subset of the rows and satisfies all of them is
+        optimal with all of them, so this is exact; it keeps the QP small when most rows
+        (far pairs) never bind.
+        """
+        G, h = rows
+        row_tol = 1e-9 * max(1.0, float(np.max(np.abs(h))))
+        use = start.copy()
+        iters = 0
+        for _ in range(_MAX_ROUNDS):
+            sub = (G[use], h[use]) if use.any() else None
+            if fallback:
+                res = self._fallback(B, nu, lo, hi, u_p, tol, 0, sub, box_ok=False)
+            elif sub is None:
+                res = self._solve_bounded(B, nu, target, 0.0, lo, hi, u_p, tol)
+            else:
+                res = self._solve_rows(B, nu, target, lo, hi, u_p, tol, sub)
+            iters += res.iterations
+            extra = (G @ res.u - h > row_tol) & ~use
+            if not extra.any():
+                break
+            use |= extra
+        gu = G @ res.u
+        viol = max(0.0, float(np.max(gu - h)))
+        if res.status == "optimal" and self._ws is not None:
+            # the rows held at this answer, as a mask over all rows: the next warm start
+            self._ws = (
+                self._ws[0],
+                self._ws[1],
+                gu >= h - 1e-9 * max(1.0, float(np.max(np.abs(h)))),
+            )
+        feasible = res.feasible and viol <= row_tol
+        return AllocationResult(res.u, res.status, res.residual, iters, res.method, feasible, viol)
 
     def _solve_rows(self, B, nu, target, lo, hi, u_p, tol, rows) -> AllocationResult:
         """Steps 3-5 with inequality rows."""

@@ -22,8 +22,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from swarm_env.cli import envelope as envelope_cli
-from swarm_env.cli.args import int_at_least, positive_float
 from swarm_env.cli import rl as agents_cli
+from swarm_env.cli.args import int_at_least, positive_float
 
 __all__ = ["main", "build_parser"]
 
@@ -155,7 +155,7 @@ def _add_loop_options(parser: argparse.ArgumentParser) -> None:
         type=_positive_float,
         default=None,
         help="T_swarm, s: the model runs ahead of the robots this long (a whole number of "
-        "control periods; default 0.1)",
+        "control periods; default 0.05)",
     )
     parser.add_argument("--kp", type=_positive_float, default=None, help="DFL gain Kp, 1/s^2")
     parser.add_argument("--kd", type=_positive_float, default=None, help="DFL gain Kd, 1/s")

@@ -56,7 +56,7 @@ class EnergeticSwarmEnv(SwarmEnvBase):
     action's nu goes to the allocation (|u| <= 25 N before 5 s, 17 N after; with the
     default ``safety`` also pairwise collision barriers and acceleration limits), the
     swarm model advances one tick, and the DFL tracker drives the wheels along the
-    members' planned path at 240 Hz. Every ``window`` seconds (default 0.1 s, six
+    members' planned path at 240 Hz. Every ``window`` seconds (default 0.05 s, three
     steps) the model's members are re-initialised from the robots; in between the model
     runs ahead of them.
 

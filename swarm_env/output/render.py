@@ -10,8 +10,9 @@ conventions PyBullet uses, so this module never touches the physics engine.
 Camera presets (:data:`CAMERAS`, :func:`camera_preset`):
 
 ``"follow"``
-    An oblique perspective (pitch -35 deg, looking north) whose target follows the
-    swarm's center, close enough that the robots' chassis, nose plates and wheels show.
+    An oblique perspective (pitch -40 deg, looking north) that follows the swarm's
+    center and zooms with its spread: as close as keeps every robot in view, so the
+    chassis, nose plates and wheels show.
 ``"overview"``
     Top-down, fixed, framing the whole desired path and the swarm around it.
 
@@ -25,18 +26,25 @@ import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from PIL import Image, ImageColor, ImageDraw, ImageFont
+from PIL import Image, ImageColor, ImageDraw
 
+from swarm_env.output.overlay import draw_overlay
 from swarm_env.validation import choice
 
-if TYPE_CHECKING:
-    from swarm_env.robots.world import RobotWorld
-
 __all__ = ["CAMERAS", "Camera", "camera_preset", "overlay_scale", "render_frame"]
+
+
+class Scene(Protocol):
+    """What :func:`render_frame` needs of a world (e.g. a ``RobotWorld``): its camera image."""
+
+    def camera_image(
+        self, view_matrix: ArrayLike, projection_matrix: ArrayLike, width: int, height: int
+    ) -> NDArray[np.uint8]: ...
+
 
 #: Names of the camera presets (see the module docstring).
 CAMERAS: tuple[str, ...] = ("follow", "overview")
@@ -46,9 +54,6 @@ Color = str | Sequence[int]
 
 _MARKER_RADIUS_PX = 4  # at 360 px image height; scaled with overlay_scale()
 _PATH_WIDTH_PX = 2
-_OVERLAY_ALPHA = 0.6  # opacity of the dark box behind the overlay text
-_OVERLAY_PAD_PX = 4
-_FONT_PX = 15  # overlay text height at 360 px image height
 
 
 def overlay_scale(height: int) -> float:
@@ -192,28 +197,37 @@ class Camera:
     def follow(
         cls,
         center: ArrayLike,
+        radius: float = 4.5,
         *,
-        distance: float = 12.0,
-        pitch: float = -35.0,
+        pitch: float = -40.0,
         yaw: float = 90.0,
         width: int = 480,
         height: int = 360,
         fov: float = 45.0,
     ) -> Camera:
-        """Oblique perspective camera looking at ``center`` (the ``"follow"`` preset).
+        """Oblique perspective camera on a swarm (the ``"follow"`` preset).
 
         Parameters
         ----------
         center : (x, y), metres
-            Ground point to look at, e.g. the robots' center this frame.
-        distance, pitch, yaw, fov : float
-            As for :class:`Camera`; the defaults show a 6-robot swarm of J = 30 m^2
-            (about 3.2 m rms from its center) with the robots at 25-60 px at 480 x 360.
+            The swarm's center this frame.
+        radius : float, metres
+            Ground radius around ``center`` to keep in view (the robots' largest
+            distance from their center plus a margin). The eye is ``1.8 radius`` from
+            its target, which sits ``0.3 radius`` toward the camera from ``center`` so
+            that the near side of the disc is in view too (a perspective from above shows
+            less ground below its target than above it).
+        pitch, yaw, fov : float, degrees
+            As for :class:`Camera`.
         width, height : int, pixels
         """
         x, y = np.asarray(center, dtype=float).reshape(2)
+        radius = max(float(radius), 1.0)
+        distance = 1.8 * radius
+        shift = 0.3 * radius
+        yaw_rad = math.radians(yaw)
         return cls(
-            target=(float(x), float(y)),
+            target=(x - shift * math.cos(yaw_rad), y - shift * math.sin(yaw_rad)),
             distance=distance,
             pitch=pitch,
             yaw=yaw,
@@ -315,18 +329,19 @@ class Camera:
 
 
 def render_frame(
-    world: RobotWorld,
+    world: Scene,
     camera: Camera,
     *,
     overlay: Mapping[str, str | float] | None = None,
     paths: Sequence[tuple[ArrayLike, Color]] | None = None,
     markers: Sequence[tuple[ArrayLike, Color]] | None = None,
+    caption: str | None = None,
 ) -> NDArray[np.uint8]:
     """Render the world and draw paths, markers and a text overlay on top.
 
     Parameters
     ----------
-    world : RobotWorld
+    world : Scene
         Scene to render (its own physics client is used).
     camera : Camera
         View; also sets the image size.
@@ -338,7 +353,13 @@ def render_frame(
         centre circle, the actual centre trail). A third tuple element sets the line width
         in pixels (default 2).
     markers : sequence of ``((x, y), color)``, optional
-        Filled dots (radius 4 px) at ground points, metres.
+        Filled dots (radius 4 px at 360 px height) at ground points, metres; a third
+        element ``"ring"`` draws an open circle instead.
+    caption : str, optional
+        One line of text in a box at the bottom-left corner (e.g. a legend).
+
+    Paths and markers are painted on the ground: pixels that show a robot (the
+    renderer's segmentation) are kept, so robots stay in front of them.
 
     Returns
     -------
@@ -354,12 +375,31 @@ def render_frame(
     """
     view, proj, _ = camera._matrices
     image = world.camera_image(view, proj, camera.width, camera.height)
-    if not (overlay or paths or markers):
-        return image
     scale = overlay_scale(camera.height)
+    out = image
+    if paths or markers:
+        out = _draw_ground(image, camera, paths or (), markers or (), scale)
+    if overlay or caption:
+        out = out if out is not image else image.copy()
+        draw_overlay(out, overlay or {}, scale, caption)
+    return out
+
+
+def _draw_ground(
+    image: NDArray[np.uint8],
+    camera: Camera,
+    paths: Sequence[tuple[ArrayLike, Color]],
+    markers: Sequence[tuple[ArrayLike, Color]],
+    scale: float,
+) -> NDArray[np.uint8]:
+    """Paths and markers painted on the ground of ``image`` (a new array), under the robots.
+
+    The ground renders in one flat colour (a plane under a directional light, no
+    shadows): every pixel of another colour shows a robot and is kept.
+    """
     canvas = Image.fromarray(image)
     draw = ImageDraw.Draw(canvas)
-    for index, entry in enumerate(paths or ()):
+    for index, entry in enumerate(paths):
         if not 2 <= len(entry) <= 3:
             raise ValueError(f"paths[{index}] must be (points, color[, width]), got {entry!r}")
         points = np.asarray(entry[0], dtype=float)
@@ -372,9 +412,10 @@ def render_frame(
         for run in _visible_runs(pixels, visible):
             if len(run) >= 4:
                 draw.line(run, fill=fill, width=width)
-    for index, entry in enumerate(markers or ()):
-        if len(entry) != 2:
-            raise ValueError(f"markers[{index}] must be ((x, y), color), got {entry!r}")
+    for index, entry in enumerate(markers):
+        if len(entry) not in (2, 3):
+            raise ValueError(f"markers[{index}] must be ((x, y), color[, 'ring']), got {entry!r}")
+        ring = len(entry) == 3 and entry[2] == "ring"
         point = np.asarray(entry[0], dtype=float).reshape(-1)
         if point.shape != (2,):
             raise ValueError(f"markers[{index}] position must be (x, y), got {entry[0]!r}")
@@ -383,10 +424,26 @@ def render_frame(
         if visible[0]:
             cx, cy = pixels[0]
             r = _MARKER_RADIUS_PX * scale
-            draw.ellipse((cx - r, cy - r, cx + r, cy + r), fill=fill, outline=(0, 0, 0))
-    if overlay:
-        _draw_overlay(canvas, overlay, scale)
-    return np.array(canvas, dtype=np.uint8)
+            box = (cx - r, cy - r, cx + r, cy + r)
+            if ring:
+                draw.ellipse(box, outline=fill, width=max(2, round(2 * scale)))
+            else:
+                draw.ellipse(box, fill=fill, outline=(0, 0, 0))
+    out = np.array(canvas, dtype=np.uint8)
+    ground = _ground_color(image)
+    robots = image[:, :, 0] != ground[0]
+    robots |= image[:, :, 1] != ground[1]
+    robots |= image[:, :, 2] != ground[2]
+    keep = np.flatnonzero(robots)
+    out.reshape(-1, 3)[keep] = image.reshape(-1, 3)[keep]
+    return out
+
+
+def _ground_color(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """The ground's colour: the most common of the four corner pixels."""
+    corners = image[[0, 0, -1, -1], [0, -1, 0, -1]]
+    same = (corners[:, None, :] == corners[None, :, :]).all(axis=2).sum(axis=1)
+    return corners[int(np.argmax(same))]
 
 
 def _visible_runs(pixels: NDArray, visible: NDArray) -> list[list[float]]:
@@ -417,41 +474,6 @@ def _color(value: Color, what: str) -> tuple[int, ...]:
     return rgb
 
 
-@functools.lru_cache(maxsize=8)
-def _font(size: int) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
-    # Pillow's built-in scalable font (FreeType); the bitmap font where FreeType is missing.
-    try:
-        return ImageFont.load_default(size=size)
-    except (TypeError, ImportError, OSError):  # pragma: no cover - Pillow < 10.1
-        return ImageFont.load_default()
-
-
-def _draw_overlay(
-    canvas: Image.Image, overlay: Mapping[str, str | float], scale: float = 1.0
-) -> None:
-    """Text lines in a semi-transparent dark box at the top-left corner (in place)."""
-    lines = []
-    for key, value in overlay.items():
-        if isinstance(value, str):
-            text = value
-        elif isinstance(value, (int, float, np.integer, np.floating)):
-            text = f"{float(value):.4g}"
-        else:
-            raise ValueError(f"overlay[{key!r}] must be a str or a number, got {value!r}")
-        lines.append(f"{key} = {text}")
-    text = "\n".join(lines)
-    draw = ImageDraw.Draw(canvas)
-    font = _font(round(_FONT_PX * scale))
-    pad = round(_OVERLAY_PAD_PX * scale)
-    left, top, right, bottom = draw.multiline_textbbox((pad, pad), text, font=font)
-    box = (0, 0, min(canvas.width, int(right) + pad), min(canvas.height, int(bottom) + pad))
-    # Blend only the box region: cheaper than compositing a full-frame RGBA layer.
-    region = np.asarray(canvas.crop(box), dtype=np.float32)
-    region *= 1.0 - _OVERLAY_ALPHA
-    canvas.paste(Image.fromarray(region.astype(np.uint8)), box[:2])
-    draw.multiline_text((pad, pad), text, fill=(255, 255, 255), font=font)
-
-
 def camera_preset(
     name: str,
     *,
@@ -460,6 +482,7 @@ def camera_preset(
     width: int = 480,
     height: int = 360,
     origin: ArrayLike = (0.0, 0.0),
+    spread: float = 4.5,
 ) -> Camera:
     """The camera of a preset for one frame.
 
@@ -471,6 +494,8 @@ def camera_preset(
         The swarm's center this frame (the ``"follow"`` camera looks at it).
     view_radius : float, metres
         Radius around ``origin`` that the ``"overview"`` shows.
+    spread : float, metres
+        Radius around ``center`` that the ``"follow"`` camera keeps in view.
     width, height : int, pixels
     origin : (x, y), metres
         Center of the ``"overview"`` (the desired path's center).
@@ -483,4 +508,4 @@ def camera_preset(
     choice("camera", name, CAMERAS)
     if name == "overview":
         return Camera.framing(origin, view_radius, width=width, height=height)
-    return Camera.follow(center, width=width, height=height)
+    return Camera.follow(center, spread, width=width, height=height)

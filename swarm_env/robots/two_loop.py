@@ -56,7 +56,7 @@ class TwoLoopConfig:
     window : float
         T_swarm, s: the model runs ahead of the robots for this long before it is
         re-initialised from them; a whole number (>= 1) of control periods.  The
-        default 0.1 s (six ticks) was chosen by measurement (``docs/robots.md``).
+        default 0.05 s (three ticks) was chosen by measurement (``docs/robots.md``).
     kp, kd : float
         DFL gains, 1/s^2 and 1/s (> 0): the position error obeys
         ``e'' + kd e' + kp e = 0`` (default 36 and 12: a critically damped double pole
@@ -78,7 +78,7 @@ class TwoLoopConfig:
     physics_hz: int = 240
     control_hz: int = 60
     tracker_hz: int = 240
-    window: float = 0.1
+    window: float = 0.05
     kp: float = 36.0
     kd: float = 12.0
     xi_min: float = 0.1

@@ -129,8 +129,9 @@ class RobotWorld:
         # Contact pairs in a fixed order: a world restored from a saved state (a copy,
         # an unpickled env) then steps bit for bit like the original.
         p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=cid)
-        if self.gui:
+        if self.gui:  # no side panels; no drawing while the bodies load
             p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=cid)
+            p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 0, physicsClientId=cid)
         self._plane = p.loadURDF(
             str(Path(pybullet_data.getDataPath()) / "plane.urdf"), physicsClientId=cid
         )
@@ -184,6 +185,8 @@ class RobotWorld:
                 )
         self.set_wheel_speeds(np.zeros(self.num_robots), np.zeros(self.num_robots))
         self._initial_state = p.saveState(physicsClientId=cid)
+        if self.gui:
+            p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 1, physicsClientId=cid)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -424,7 +427,9 @@ class RobotWorld:
         projection_matrix: ArrayLike,
         width: int,
         height: int,
-    ) -> NDArray[np.uint8]:
+        *,
+        robots_mask: bool = False,
+    ) -> NDArray[np.uint8] | tuple[NDArray[np.uint8], NDArray[np.bool_]]:
         """Render the scene with PyBullet's TinyRenderer (works headless).
 
         Parameters
@@ -434,11 +439,15 @@ class RobotWorld:
             built by :mod:`swarm_env.output.render`.
         width, height : int
             Image size, pixels.
+        robots_mask : bool
+            Also return which pixels show a robot (from the renderer's segmentation), so
+            overlays can be drawn under the robots.
 
         Returns
         -------
         (height, width, 3) uint8 array
-            RGB image, row 0 at the top.
+            RGB image, row 0 at the top; with ``robots_mask`` a pair (image, (height,
+            width) bool array).
 
         Raises
         ------
@@ -448,17 +457,16 @@ class RobotWorld:
         cid = self._cid()
         view = finite_array("view_matrix", view_matrix, (4, 4))
         proj = finite_array("projection_matrix", projection_matrix, (4, 4))
-        for name, size in (("width", width), ("height", height)):
-            if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
-                raise ValueError(f"{name} must be a positive int, got {size!r}")
+        w = integer("width", width, 1)
+        h = integer("height", height, 1)
         # PyBullet takes the 16 entries in column-major order.
-        _, _, rgba, _, _ = p.getCameraImage(
-            int(width),
-            int(height),
+        _, _, rgba, _, seg = p.getCameraImage(
+            w,
+            h,
             viewMatrix=view.flatten(order="F").tolist(),
             projectionMatrix=proj.flatten(order="F").tolist(),
             renderer=p.ER_TINY_RENDERER,
-            flags=p.ER_NO_SEGMENTATION_MASK,
+            flags=0 if robots_mask else p.ER_NO_SEGMENTATION_MASK,
             shadow=0,
             lightDirection=(0.3, -0.4, 1.0),
             lightAmbientCoeff=0.7,
@@ -466,8 +474,12 @@ class RobotWorld:
             lightSpecularCoeff=0.0,
             physicsClientId=cid,
         )
-        image = np.asarray(rgba, dtype=np.uint8).reshape(int(height), int(width), 4)
-        return np.ascontiguousarray(image[:, :, :3])
+        image = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
+        rgb = np.ascontiguousarray(image[:, :, :3])
+        if not robots_mask:
+            return rgb
+        ids = np.asarray(seg).reshape(h, w)
+        return rgb, (ids >= 0) & (ids != self._plane)
 
     # ------------------------------------------------------------------ copies
     def __getstate__(self) -> dict[str, Any]:

@@ -1,10 +1,12 @@
 """``energetic-swarm run wmr-circle``: the six-robot run with its metrics, plots and video.
 
-Every output of the swarm (center, T, J) is measured on the robots, at each control
-tick's start; the swarm model's own outputs (which run ahead of the robots inside a
-window) are kept as ``model_temperature`` / ``model_potential``.  Tracking errors are
-the distance between each robot and its member's planned path after every tracker step;
-pair distances are taken at the same steps.
+The reported outputs of the swarm (center, T, J) are measured on the robots, at each
+control tick's start (series ``robot_center``, ``robot_temperature``,
+``robot_potential``); the series ``temperature`` and ``potential`` are the swarm model's
+at the state each tick acts on (the robots at a window's start, the model's members
+inside it), whose errors are kept as ``model_*_steady_error``.  Tracking errors are the
+distance between each robot and its member's planned path after every tracker step; pair
+distances are taken at the same steps.
 """
 
 from __future__ import annotations
@@ -44,18 +46,23 @@ def wmr_metrics(series: dict[str, np.ndarray], config: WmrConfig, body_radius: f
     half of the run for the center and tracking errors and the last quarter for T and J
     (:func:`~swarm_env.output.recording.swarm_metrics`).
     """
-    m = swarm_metrics(
+    model = swarm_metrics(
         series,
         temperature_target=config.temperature_target,
         potential_target=config.potential_target,
     )
-    if m.get("steps", 0) == 0:
-        return m
+    if model.get("steps", 0) == 0:
+        return model
+    robots = dict(series, temperature=series["robot_temperature"])
+    robots["potential"] = series["robot_potential"]
+    m = swarm_metrics(
+        robots,
+        temperature_target=config.temperature_target,
+        potential_target=config.potential_target,
+    )
     t = series["t"]
-    n = len(t)
     half = t >= t[-1] / 2
     steady = t >= config.bounds.switch_time
-    quarter = slice(min(n - 1, int(math.floor(n * 0.75))), None)
     robot_center_err = np.linalg.norm(series["robot_center"] - series["center_ref"], axis=1)
     track = series["tracking_errors"]  # (K, S, N): robot vs planned member, every step
     dist = series["min_robot_distance"]
@@ -70,15 +77,11 @@ def wmr_metrics(series: dict[str, np.ndarray], config: WmrConfig, body_radius: f
         allocation_infeasible_steps_steady=int(np.sum(~series["feasible"][steady])),
         allocation_overridden_steps=int(status.get("overridden", 0)),
         allocation_status_counts=dict(sorted(status.items())),
-        max_allocation_residual=float(np.max(series["residual"])),
+        max_allocation_residual=float(np.max(series["allocation_error"])),
         max_inequality_violation=float(np.max(series["inequality_violation"])),
         safety_steps=int(np.sum(series["safety_rows"] > 0)),
-        model_temperature_steady_error=float(
-            np.max(np.abs(series["model_temperature"][quarter] - config.temperature_target))
-        ),
-        model_potential_steady_error=float(
-            np.max(np.abs(series["model_potential"][quarter] - config.potential_target))
-        ),
+        model_temperature_steady_error=model["temperature_steady_error"],
+        model_potential_steady_error=model["potential_steady_error"],
         robot_tracking_rmse=float(np.sqrt(np.mean(track[half] ** 2))),
         robot_tracking_max=float(np.max(track[half])),
         min_robot_distance=float(np.min(dist)),
@@ -101,6 +104,7 @@ class _Frames:
         angles = np.linspace(0, 2 * np.pi, 121)
         self.circle = np.array([config.reference.center(a)[0] for a in angles])[:, :2]
         self.view_radius = config.radius + 4.5
+        self.spread = 0.0  # follow camera's radius: grows at once, shrinks slowly
 
     def frame(self, tick, outputs: dict[str, float]) -> np.ndarray:
         from swarm_env.output.render import camera_preset, render_frame
@@ -111,12 +115,15 @@ class _Frames:
         self.tails = (self.tails + [pos])[-self.tail_frames :]
         tails = np.array(self.tails)  # (F, N, 2)
         colors = self.loop.world.robot_colors
+        reach = float(np.max(np.linalg.norm(pos - center, axis=1))) + 0.8
+        self.spread = max(reach, 0.98 * self.spread)
         cam = camera_preset(
             self.camera,
             center=center,
             view_radius=self.view_radius,
             width=self.width,
             height=self.height,
+            spread=self.spread,
         )
         ref = self.config.reference.center(tick.t)[0][:2]
         cfg = self.config
@@ -132,7 +139,8 @@ class _Frames:
             },
             paths=[(self.circle, (150, 150, 150), 3), (np.array(self.trail), (0, 0, 0))]
             + [(tails[:, i], colors[i], 3) for i in range(len(colors))],
-            markers=[(ref, (255, 255, 255)), (center, (0, 0, 0))],
+            markers=[(center, (0, 0, 0)), (ref, (255, 255, 255), "ring")],
+            caption="grey: desired path  white ring: desired center  black: robots' center",
         )
 
 
@@ -236,13 +244,13 @@ def _record(rec: Recorder, tick, model, config: WmrConfig) -> dict[str, Any]:
     closest = float(_pair_min(pos).min())
     rec.add(
         t=step.t,
-        temperature=out.temperature,
-        potential=out.potential,
+        temperature=model_out.temperature,
+        potential=model_out.potential,
+        robot_temperature=out.temperature,
+        robot_potential=out.potential,
         robot_center=out.center,
         center_ref=config.reference.center(step.t)[0],
         center_error=float(np.linalg.norm(step.control.center_error)),
-        model_temperature=model_out.temperature,
-        model_potential=model_out.potential,
         u=step.u,
         max_abs_u=float(np.max(np.abs(step.u))),
         nu=step.control.nu,
@@ -251,6 +259,10 @@ def _record(rec: Recorder, tick, model, config: WmrConfig) -> dict[str, Any]:
         feasible=step.allocation.feasible,
         status=step.allocation.status,
         residual=step.allocation.residual,
+        # B u - nu recomputed here from what the model applied, not taken from the solver
+        allocation_error=float(
+            np.max(np.abs(step.evaluation.effectiveness @ step.u.ravel() - step.control.nu))
+        ),
         inequality_violation=step.allocation.inequality_violation,
         safety_rows=step.safety_rows,
         bound=math.nan if step.bound is None else step.bound,
@@ -285,7 +297,8 @@ def _write_outputs(result: RunResult, rec: Recorder, config: WmrConfig, out_dir:
     rec.save(out_dir / "series.npz")
     result.files = {"metrics": str(out_dir / "metrics.json")}
     if len(rec):
-        series_tj = dict(series)
+        series_tj = dict(series, temperature=series["robot_temperature"])
+        series_tj["potential"] = series["robot_potential"]
         series_tj["temperature_ref"] = np.full(len(rec), config.temperature_target)
         series_tj["potential_ref"] = np.full(len(rec), config.potential_target)
         result.files["outputs_plot"] = str(
