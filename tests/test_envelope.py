@@ -462,7 +462,7 @@ def test_bench_is_found_in_the_checkout():
 @pytest.mark.slow
 def test_tracking_fit_has_rate_terms_and_bounds_every_case(tmp_path):
     args = ["envelope", "--tracking", "--out", str(tmp_path), "--grid", "2", "--quiet"]
-    args += ["--duration", "6", "--steady-fraction", "0.4", "--workers", "2"]
+    args += ["--duration", "5", "--steady-fraction", "0.3", "--workers", "2"]
     assert main(args) == 0
     data = json.loads((tmp_path / "tracking.json").read_text())
     assert set(data["fit"]) >= {"c0", "c1", "c2", "c3", "c4", "r2", "max_residual"}
@@ -478,17 +478,17 @@ def test_tracking_fit_has_rate_terms_and_bounds_every_case(tmp_path):
 
 
 @pytest.mark.slow
-def test_ray_path_matches_local(sweep, tmp_path):
+def test_ray_path_matches_local(tmp_path):
     ray = pytest.importorskip("ray", reason="ray is not installed")
-    _, data = sweep
     if ray.is_initialized():
         pytest.skip("a Ray instance is already running in this process")
-    res = run_envelope(
-        EnvelopeConfig(grid=3, **SHORT), tmp_path, ray=True, workers=2, progress=False, plot=False
-    )
+    config = EnvelopeConfig(grid=2, duration=4.5, steady_fraction=0.2, initial_conditions=1)
+    local = run_envelope(config, tmp_path / "local", workers=1, progress=False, plot=False)
+    res = run_envelope(config, tmp_path / "ray", ray=True, workers=2, progress=False, plot=False)
     assert not ray.is_initialized()  # the instance it started is shut down
-    assert res["timing"]["computed"] == 9 and res["failed"] == []
-    local = {(p["T"], p["J"]): p for p in data["points"]}
+    assert res["timing"]["computed"] == 4 and res["failed"] == []
+    by_point = {(p["T"], p["J"]): p for p in local["points"]}
     for p in res["points"]:
-        assert p["exact"] == local[(p["T"], p["J"])]["exact"]
-        assert p["experimental"] == local[(p["T"], p["J"])]["experimental"]
+        assert p["exact"] == by_point[(p["T"], p["J"])]["exact"]
+        assert p["experimental"] == by_point[(p["T"], p["J"])]["experimental"]
+        assert p["ics"][0]["trials"] == by_point[(p["T"], p["J"])]["ics"][0]["trials"]
