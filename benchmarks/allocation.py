@@ -254,10 +254,10 @@ def format_table(rows: Sequence[dict[str, float | int | str]]) -> str:
 def _safety_rollout(M: int, steps: int, seed: int = 0):
     """Allocation problems of a point-mass regulation rollout with the safe allocation.
 
-    M members in a ball 1 m apart at least, T and J held at their initial values (so the
-    plain bounded QP stays feasible at every M), bounds of 25 N and barriers at 0.6 m (no
-    acceleration limit: packed at 1 m, a hundred members' repulsion alone exceeds the
-    robots' 10 m/s^2); returns the recorded ``(B, nu, lo, hi, G, h, x, v,
+    M members in a ball 1 m apart at least, T and J held at their initial values, bounds
+    that the plain QP can meet (below) and barriers at 0.6 m (no acceleration limit:
+    packed at 1 m, a hundred members' pair forces alone exceed the robots' 10 m/s^2);
+    returns the recorded ``(B, nu, lo, hi, G, h, x, v,
     a_free)`` of every step (``G``, ``h`` None when no row can bind).
     """
     from swarm_env.core.model import SwarmModel
@@ -276,10 +276,14 @@ def _safety_rollout(M: int, steps: int, seed: int = 0):
     rng = np.random.default_rng(seed)
     x0, v0 = initial_state(M, 2, rng, radius=1.2 * np.sqrt(M), min_distance=1.0)
     out0 = model.outputs(x0, v0)
-    sim = SwarmSimulation(
-        model, Reference.regulation(out0.temperature, out0.potential, 2), dt=1 / 60,
-        allocation="qp", bounds=25.0, safety=cfg,
-    )  # fmt: skip
+    reference = Reference.regulation(out0.temperature, out0.potential, 2)
+    # bounds at 1.5 times the unbounded allocation's peak force at the start: active at
+    # times, feasible at every M (a hundred members' pairwise attraction needs far more
+    # than the robots' 25 N to hold their spread)
+    probe = SwarmSimulation(model, reference, dt=1 / 60)
+    probe.reset(x0, v0)
+    bound = max(25.0, 1.5 * float(np.max(np.abs(probe.control().u))))
+    sim = SwarmSimulation(model, reference, dt=1 / 60, allocation="qp", bounds=bound, safety=cfg)
     sim.reset(x0, v0)
     problems = []
     for _ in range(steps):
@@ -288,7 +292,7 @@ def _safety_rollout(M: int, steps: int, seed: int = 0):
         a_free = free_acceleration(
             model.gain, model.damping_rate, params.mass, sim.v, ev.interaction, None
         )
-        lo, hi = np.full(2 * M, -25.0), np.full(2 * M, 25.0)
+        lo, hi = np.full(2 * M, -bound), np.full(2 * M, bound)
         rows = barrier_rows(sim.x, sim.v, a_free, model.gain, cfg, lo, hi)
         G, h = (None, None) if rows is None else rows[:2]
         problems.append((ev.effectiveness, nu, lo, hi, G, h, sim.x.copy(), sim.v.copy(), a_free))

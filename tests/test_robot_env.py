@@ -66,19 +66,40 @@ def test_observation_is_the_state_the_next_tick_acts_on():
         env.close()
 
 
-def test_reset_gives_a_fresh_world_state_on_the_same_client():
+def test_every_episode_steps_like_one_in_a_new_env():
     env = EnergeticSwarmEnv()
+    fresh = EnergeticSwarmEnv()
     try:
         env.reset(seed=4)
-        client = env.client_id
-        first = _steps(env, 40)
-        env.reset(seed=4)
-        assert env.client_id == client  # the world is restarted, not rebuilt
+        _steps(env, 25)
+        env.reset(seed=4)  # after steps: a new world
         again = _steps(env, 40)
+        fresh.reset(seed=4)
+        first = _steps(fresh, 40)
         for a, b in zip(first, again, strict=True):
             assert np.array_equal(a[0], b[0]) and a[1:] == b[1:]
     finally:
         env.close()
+        fresh.close()
+
+
+def test_a_restarted_world_steps_like_a_new_one():
+    from swarm_env.robots.world import RobotWorld
+
+    x = np.array([[2.0 * i, 0.3 * i] for i in range(6)])
+    heading, speed = np.linspace(0, 1, 6), np.full(6, 3.0)
+
+    def drive(world):
+        world.reset(x, heading, speeds=speed)
+        for k in range(120):
+            world.set_wheel_speeds(np.full(6, 20.0 + k % 7), np.full(6, 25.0))
+            world.step(1)
+        return world.measure().position
+
+    with RobotWorld(6) as used, RobotWorld(6) as new:
+        drive(used)
+        used.restart()
+        assert np.array_equal(drive(used), drive(new))
 
 
 def test_deepcopy_has_its_own_world_and_steps_like_the_original():

@@ -71,10 +71,8 @@ def test_dropped_rows_cannot_be_violated_within_the_box():
         for row, pair in enumerate(map(tuple, pairs_all)):
             # the largest value of the row's left side over the box, by an LP
             worst = -linprog(-full[row], bounds=list(zip(lo, hi, strict=True)), method="highs").fun
-            if pair in kept_pairs:
-                assert worst > h_all[row] - 1e-9
-            else:
-                assert worst <= h_all[row] + 1e-9
+            if worst > h_all[row] + 1e-9:
+                assert pair in kept_pairs  # a row the box can violate is never dropped
 
 
 def test_acceleration_bounds_keep_every_axis_within_the_limit():

@@ -22,8 +22,8 @@ exponential CBF; Xiao & Belta's high-order CBF).  Divided by ``2 |dx|`` it is on
                                   + alpha^2 (|dx|^2 - D^2) / 2 ) / |dx|,
 
 ``n = dx / |dx|``: only the two members' forces along the line between them enter.
-A row that no force within the bounds can violate is dropped (exactly: its largest
-value over the box is below ``h``), so far pairs cost nothing.
+A row that no force within the bounds can violate is dropped (a bound on its largest
+value over the box decides), so pairs far apart cost nothing.
 
 **Acceleration limit.**  ``|a_i,k| = |a0_i,k + g_i u_i,k| <= a_max`` on every axis,
 i.e. tighter bounds on ``u`` shifted by the free acceleration.  The repulsion grows
@@ -186,16 +186,15 @@ def barrier_rows(
     rhs += 0.5 * alpha**2 * (r2 - config.distance**2)
     rhs /= r
     nrm = dx / r[:, None]
-    # Largest value of the row's left side over the box, sum_k max(c_k lo_k, c_k hi_k),
-    # written as c . mid + |c| . half with the box's centre and half-widths.
-    lo2, hi2 = lo.reshape(m, n), hi.reshape(m, n)
-    if np.isfinite(lo2).all() and np.isfinite(hi2).all():
-        gm = gain[:, None] * (0.5 * (lo2 + hi2))
-        gh = gain[:, None] * (0.5 * (hi2 - lo2))
-        reach = np.einsum("pk,pk->p", nrm, gm[j] - gm[i])
-        reach += np.einsum("pk,pk->p", np.abs(nrm), gh[i] + gh[j])
+    # A row can bind only if some force within the box makes its left side exceed h. Its
+    # largest value over the box is at most (g_i + g_j) |n|_1 max|bound| (the exact value,
+    # sum_k max(c_k lo_k, c_k hi_k), needs more work for little gain): rows below that
+    # are dropped, a few that could not bind are kept (harmless).
+    reach_max = float(np.max(np.maximum(np.abs(lo), np.abs(hi))))
+    if np.isfinite(reach_max):
+        reach = (gain[i] + gain[j]) * np.abs(nrm).sum(axis=1) * reach_max
         keep = np.flatnonzero(reach > rhs)
-    else:  # an unbounded force can violate any row with a nonzero coefficient
+    else:  # an unbounded force can violate any row
         keep = np.arange(i.size)
     if keep.size == 0:
         return None

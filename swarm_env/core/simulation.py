@@ -216,6 +216,7 @@ class SwarmSimulation:
         self.x = np.zeros((m, n))
         self.v = np.zeros((m, n))
         self.end_acceleration = np.zeros((m, n))
+        self._disturbance_cache: tuple[float, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ state
     def reset(self, x: np.ndarray, v: np.ndarray, t: float = 0.0) -> None:
@@ -228,10 +229,17 @@ class SwarmSimulation:
         self.x, self.v, self.t = x, v, float(t)
 
     def disturbance_at(self, t: float) -> np.ndarray | None:
-        """d(t) as an (M, n) array, or None without a disturbance."""
+        """d(t) as an (M, n) array, or None without a disturbance (the last value is
+        kept: the control step and the integration's first stage ask for the same t)."""
         if self.disturbance is None:
             return None
-        return self.disturbance(t, self.model.num_members)
+        cached = self._disturbance_cache
+        if cached is not None and cached[0] == t:
+            return cached[1]
+        value = self.disturbance(t, self.model.num_members)
+        value.flags.writeable = False  # shared by the callers of the same t
+        self._disturbance_cache = (t, value)
+        return value
 
     # ---------------------------------------------------------------- control
     def control(self, nu: np.ndarray | None = None) -> StepRecord:

@@ -93,9 +93,10 @@ class EnergeticSwarmEnv(SwarmEnvBase):
     ``reset(seed=s)`` draws ``WmrConfig(seed=s).initial_state(np.random.default_rng(s))``
     exactly (as ``run_wmr_circle``) from ``self.np_random``: positions uniform within
     3 m of (5, 0) at least 1 m apart, velocities (0, 5) + N(0, 1) m/s; robots start
-    rolling with their members. The physics world is built once and returned to its
-    initial engine state at every reset (:meth:`RobotWorld.restart`), so an episode steps
-    exactly like one in a new env. Options (``reset(options=...)``): ``x``, ``v``,
+    rolling with their members. A reset after steps builds a new physics world (with
+    ``render_mode="human"`` the same world is returned to its initial engine state,
+    :meth:`RobotWorld.restart`, keeping the GUI window), so every episode steps exactly
+    like one in a new env. Options (``reset(options=...)``): ``x``, ``v``,
     ``temperature_target``, ``potential_target``.
 
     ## Episode end
@@ -199,6 +200,7 @@ class EnergeticSwarmEnv(SwarmEnvBase):
         self.camera = choice("camera", camera, _CAMERAS)
         self._world: RobotWorld | None = None
         self._loop: TwoLoop | None = None
+        self._stepped = False  # whether the current world has been stepped
         self._tails: list[np.ndarray] = []
         self._wall: float | None = None  # wall clock of the last human-mode frame
 
@@ -217,6 +219,8 @@ class EnergeticSwarmEnv(SwarmEnvBase):
     def _plant_reset(self, x: np.ndarray, v: np.ndarray, reference: Reference) -> None:
         cfg = self.config
         world = self._world
+        if world is not None and self._stepped and not world.gui:
+            world.close()  # a stepped headless world is replaced by a new one
         if world is None or world.closed:
             world = RobotWorld(
                 cfg.num_members,
@@ -225,8 +229,8 @@ class EnergeticSwarmEnv(SwarmEnvBase):
                 gui=self.render_mode == "human",
             )
             self._world = world
-        else:
-            world.restart()  # exactly a new world's engine state, same client
+        elif self._stepped:
+            world.restart()  # the GUI window stays: the engine returns to its initial state
         try:
             # fresh swarm simulation, allocator and tracker every episode: nothing carries over
             loop = build_two_loop(cfg, world=world)
@@ -239,12 +243,14 @@ class EnergeticSwarmEnv(SwarmEnvBase):
             self._world = self._loop = None
             raise
         self._loop = loop
+        self._stepped = False
         self._tails = []
         self._wall = None
 
     def _plant_step(self) -> PlantStep:
         loop = self._loop
         assert loop is not None
+        self._stepped = True
         tick = loop.tick()
         rec = tick.step
         pos = tick.robot_positions
