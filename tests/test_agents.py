@@ -420,18 +420,24 @@ def test_expert_row_matches_run_wmr_circle(tmp_path):
 
     res = compare(ROBOT, "expert", tmp_path, episodes=1, seed=2, steps=300, plot=False)
     mine = res.records["expert"][0].metrics
-    ref = run_wmr_circle(WmrConfig(seed=2, duration=5.0), None, video=None).metrics
+    run = run_wmr_circle(WmrConfig(seed=2, duration=5.0), None, video=None)
+    ref = dict(run.metrics)
+    # The env observes the swarm model the controller acts on (between re-initialisations
+    # it runs ahead of the robots); the run's model-side series are the same quantities.
+    t, err = run.series["t"], run.series["center_error"]
+    err = np.linalg.norm(err, axis=1) if err.ndim > 1 else err
+    ref["model_center_rmse_steady"] = float(np.sqrt(np.mean(err[t >= t[-1] / 2] ** 2)))
     for key, theirs in (
-        ("center_rmse", "center_rmse_steady"),
-        ("temperature_error", "temperature_steady_error"),
-        ("potential_error", "potential_steady_error"),
+        ("center_rmse", "model_center_rmse_steady"),
+        ("temperature_error", "model_temperature_steady_error"),
+        ("potential_error", "model_potential_steady_error"),
         ("infeasible_steps", "allocation_infeasible_steps"),
         ("collisions", "robot_collisions"),
         ("steps", "steps"),
     ):
         assert mine[key] == pytest.approx(ref[theirs], rel=1e-9, abs=1e-12), key
     row = res.rows[0]
-    assert row["center_rmse"] == pytest.approx(ref["center_rmse_steady"], rel=1e-9)
+    assert row["center_rmse"] == pytest.approx(ref["model_center_rmse_steady"], rel=1e-9)
 
 
 # ----------------------------------------------------------------------------- grid
