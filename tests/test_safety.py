@@ -140,3 +140,27 @@ def test_barrier_wins_over_a_target_that_brings_a_pair_together():
 def test_safety_needs_a_safety_config():
     with pytest.raises(TypeError, match="SafetyConfig"):
         _pair(safety=0.6)
+
+
+def test_traction_rows_bound_forward_and_braking_acceleration_less_while_turning():
+    from swarm_env.core.safety import traction_rows
+
+    rng = np.random.default_rng(8)
+    v = rng.normal(scale=3.0, size=(5, 2))
+    v[4] = (0.1, 0.1)  # too slow to have a direction: exempt
+    a_free = rng.normal(scale=2.0, size=(5, 2))
+    gain = rng.uniform(0.5, 2.0, 5)
+    cfg = SafetyConfig(forward=5.0, turn_coupling=0.7)
+    G, h = traction_rows(v, a_free, gain, cfg)
+    assert G.shape == (16, 10)  # four rows for each of the four moving members
+    t = v / np.linalg.norm(v, axis=1)[:, None]
+    n = np.stack([-t[:, 1], t[:, 0]], axis=1)
+    for _ in range(200):
+        u = rng.normal(scale=3.0, size=10)
+        a = a_free + gain[:, None] * u.reshape(5, 2)
+        budget = np.abs(np.einsum("ij,ij->i", a, t)) + 0.7 * np.abs(np.einsum("ij,ij->i", a, n))
+        rows_ok = G @ u <= h + 1e-12
+        moving = 4  # rows are ordered sign-major: member i's rows are i, i + 4, ...
+        for i in range(moving):
+            assert rows_ok[i::moving].all() == (budget[i] <= 5.0)
+    assert traction_rows(v, a_free, gain, SafetyConfig()) is None  # no limit set

@@ -43,7 +43,13 @@ import numpy as np
 
 from swarm_env.validation import positive_float
 
-__all__ = ["SafetyConfig", "acceleration_bounds", "barrier_rows", "free_acceleration"]
+__all__ = [
+    "SafetyConfig",
+    "acceleration_bounds",
+    "barrier_rows",
+    "free_acceleration",
+    "traction_rows",
+]
 
 
 @dataclass(frozen=True)
@@ -61,6 +67,15 @@ class SafetyConfig:
     acceleration : float or None
         Limit, m/s^2, on every axis of every member's total acceleration (repulsion,
         damping, disturbance and control); None for no limit.
+    forward : float or None
+        Limit, m/s^2, on each member's acceleration along (and against) its velocity,
+        reduced by ``turn_coupling`` times its sideways acceleration:
+        ``|a . t| + turn_coupling |a . n| <= forward`` (``t`` the direction of motion,
+        ``n`` its normal), as two rows per direction. A differential-drive robot that
+        turns has less grip left to speed up or brake (``docs/robots.md``). None for no
+        limit; members slower than 0.3 m/s are exempt (their direction is not defined).
+    turn_coupling : float
+        See ``forward`` (>= 0).
 
     Raises
     ------
@@ -71,13 +86,17 @@ class SafetyConfig:
     distance: float = 0.6
     rate: float = 3.0
     acceleration: float | None = None
+    forward: float | None = None
+    turn_coupling: float = 0.7
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "distance", positive_float("distance", self.distance))
         object.__setattr__(self, "rate", positive_float("rate", self.rate))
-        if self.acceleration is not None:
-            limit = positive_float("acceleration", self.acceleration)
-            object.__setattr__(self, "acceleration", limit)
+        for name in ("acceleration", "forward"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, positive_float(name, getattr(self, name)))
+        coupling = positive_float("turn_coupling", self.turn_coupling, allow_zero=True)
+        object.__setattr__(self, "turn_coupling", coupling)
 
 
 def free_acceleration(
@@ -204,3 +223,42 @@ def barrier_rows(
     G[rows, ik] = -gain[ik][:, None] * nrm[keep]
     G[rows, jk] = gain[jk][:, None] * nrm[keep]
     return G.reshape(keep.size, m * n), rhs[keep], np.stack([ik, jk], axis=1)
+
+
+def traction_rows(
+    v: np.ndarray, a_free: np.ndarray, gain: np.ndarray, config: SafetyConfig
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Rows ``G u <= h`` keeping ``|a . t| + c |a . n| <= forward`` for every moving member.
+
+    ``a = a_free + g u`` is the member's acceleration, ``t`` its direction of motion and
+    ``n`` the normal; the four sign combinations give four rows per member.
+
+    Parameters
+    ----------
+    v : (M, n) array, m/s (n = 2)
+    a_free : (M, n) array, m/s^2
+    gain : (M,) array, 1/kg
+    config : SafetyConfig
+        With ``forward`` set.
+
+    Returns
+    -------
+    (G, h) with ``G`` (4 M', M n), or None when no member moves faster than 0.3 m/s.
+    """
+    m, n = v.shape
+    speed = np.sqrt(np.einsum("ij,ij->i", v, v))
+    moving = np.flatnonzero(speed > 0.3)
+    if config.forward is None or moving.size == 0 or n != 2:
+        return None
+    t = v[moving] / speed[moving, None]
+    nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)
+    c = config.turn_coupling
+    signs = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
+    # direction d = s_t t + s_n c n for each of the four sign pairs: d . a <= forward
+    dirs = signs[:, 0, None, None] * t[None] + signs[:, 1, None, None] * c * nrm[None]
+    dirs = dirs.reshape(-1, 2)  # (4 M', 2), member-minor
+    members = np.tile(moving, 4)
+    G = np.zeros((members.size, m, n))
+    G[np.arange(members.size), members] = gain[members][:, None] * dirs
+    h = config.forward - np.einsum("pk,pk->p", dirs, a_free[members])
+    return G.reshape(members.size, m * n), h

@@ -25,6 +25,7 @@ from swarm_env.core.safety import (
     acceleration_bounds,
     barrier_rows,
     free_acceleration,
+    traction_rows,
 )
 from swarm_env.core.sliding import ControlOutput, SlidingController
 
@@ -280,10 +281,14 @@ class SwarmSimulation:
         if cfg.acceleration is not None:
             lo, hi = acceleration_bounds(a_free, model.gain, cfg.acceleration, lo, hi)
         found = barrier_rows(self.x, self.v, a_free, model.gain, cfg, lo, hi)
-        if found is None:
+        pairs = 0 if found is None else found[0].shape[0]
+        traction = traction_rows(self.v, a_free, model.gain, cfg)
+        blocks = [b[:2] for b in (found, traction) if b is not None]
+        if not blocks:
             return self._qp.solve(ev.effectiveness, nu, lo, hi), 0
-        G, h, _ = found
-        return self._qp.solve(ev.effectiveness, nu, lo, hi, G=G, h=h), G.shape[0]
+        G = np.vstack([b[0] for b in blocks])
+        h = np.concatenate([b[1] for b in blocks])
+        return self._qp.solve(ev.effectiveness, nu, lo, hi, G=G, h=h), pairs
 
     def advance(
         self, u: np.ndarray, dt: float | None = None, *, interaction: np.ndarray | None = None

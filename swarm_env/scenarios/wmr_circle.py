@@ -9,9 +9,9 @@ J_des = 30.0 (the paper does not print its own): members then move about
 
 By default the allocation also keeps every pair of members 0.6 m apart (twice the
 robots' 0.25 m footprint radius plus 0.1 m for the tracking error) with pairwise
-barriers, and every member's acceleration within 10 m/s^2 per axis, what the robots'
-tyres can follow (:class:`~swarm_env.core.safety.SafetyConfig`); ``safety=None`` is the
-paper's plain allocation.
+barriers, and every member's acceleration within what the robots' tyres and motors can
+follow (:data:`DEFAULT_SAFETY`, :class:`~swarm_env.core.safety.SafetyConfig`);
+``safety=None`` is the paper's plain allocation.
 """
 
 from __future__ import annotations
@@ -39,9 +39,13 @@ __all__ = ["DEFAULT_SAFETY", "WmrConfig", "build_two_loop"]
 
 #: The default safety constraints of ``wmr-circle``: pairs kept 0.6 m apart (the robots'
 #: 0.5 m collision distance plus 0.1 m for the tracking error of both robots), the
-#: barrier's double root at 3 rad/s, and at most 10 m/s^2 of acceleration per axis.
-#: Chosen on seeds 1000-1019 (``docs/robots.md``).
-DEFAULT_SAFETY = SafetyConfig(distance=0.6, rate=3.0, acceleration=10.0)
+#: barrier's double root at 3 rad/s, at most 10 m/s^2 of acceleration per axis, and
+#: ``|a . t| + 0.7 |a . n| <= 6 m/s^2`` along each member's motion (the robots' measured
+#: grip: 5.9 m/s^2 of forward acceleration when driving straight, 0.7 m/s^2 less per m/s^2
+#: of turning). Chosen on seeds 1000-1019 (``docs/robots.md``).
+DEFAULT_SAFETY = SafetyConfig(
+    distance=0.6, rate=3.0, acceleration=10.0, forward=6.0, turn_coupling=0.7
+)
 
 
 @dataclass(frozen=True)
