@@ -244,13 +244,22 @@ class QPAllocator:
         return AllocationResult(u, "optimal", res, iters, method, True, violation)
 
     def _from_point(self, u, B, nu, iters, method, lo, hi, rows) -> AllocationResult:
-        """:meth:`_optimal` for an answer whose active set is read off ``u``."""
+        """:meth:`_optimal` for an answer whose active set is read off ``u``.
+
+        The answer returned is that active set's exact solution when the KKT check
+        accepts it, so it depends on the problem and the active set only, not on the
+        path a solver took to it (a copied allocator returns the same forces).
+        """
         snap = 1e-12 * max(1.0, float(np.max(np.abs(u))))
         at_lo = u <= lo + snap
         at_hi = (u >= hi - snap) & ~at_lo
         act = None
         if rows is not None:
             act = rows[0] @ u >= rows[1] - 1e-9 * max(1.0, float(np.max(np.abs(rows[1]))))
+        tol = tolerance(self.tol, nu)
+        exact = self._exact(B, nu, lo, hi, at_lo, at_hi, rows, act, tol)
+        if exact is not None:
+            return self._optimal(*exact[:2], iters, method, exact[2], rows)
         return self._optimal(u, residual(B, u, nu), iters, method, (at_lo, at_hi, act), rows)
 
     def _exact(self, B, nu, lo, hi, at_lo, at_hi, rows, act, tol):
