@@ -12,9 +12,10 @@ from swarm_env.core.references import Reference
 from swarm_env.core.safety import (
     SafetyConfig,
     acceleration_bounds,
+    barrier_margin,
     barrier_rows,
 )
-from swarm_env.core.simulation import SwarmSimulation
+from swarm_env.core.simulation import SwarmSimulation, initial_state
 from swarm_env.errors import InvalidValueError
 
 
@@ -32,7 +33,7 @@ def test_barrier_row_is_the_second_order_condition(seed):
     # h - G u, times 2|dx|, must equal b'' + 2 alpha b' + alpha^2 b for b = |dx|^2 - D^2,
     # with b' and b'' taken by finite differences along x + v t + a t^2 / 2.
     x, v, gain, a_free = _state(seed)
-    cfg = SafetyConfig(distance=0.7, rate=2.5)
+    cfg = SafetyConfig(distance=0.7, rate=2.5, approach_rate=6.0)
     k = x.size
     G, h, pairs = barrier_rows(x, v, a_free, gain, cfg, np.full(k, -np.inf), np.full(k, np.inf))
     assert G.shape == (15, k) and pairs.shape == (15, 2)
@@ -48,7 +49,8 @@ def test_barrier_row_is_the_second_order_condition(seed):
         b0 = barrier(0.0, i, j)
         b1 = (barrier(eps, i, j) - barrier(-eps, i, j)) / (2 * eps)
         b2 = (barrier(eps, i, j) - 2 * b0 + barrier(-eps, i, j)) / eps**2
-        expected = b2 + 2 * cfg.rate * b1 + cfg.rate**2 * b0
+        a1, a2 = cfg.approach_rate, cfg.rate
+        expected = b2 + (a1 + a2) * b1 + a1 * a2 * b0
         r = np.linalg.norm(x[i] - x[j])
         assert 2 * r * (h[row] - G[row] @ u) == pytest.approx(expected, rel=1e-6, abs=1e-6)
         # only the pair's own forces enter, along the line between them
@@ -164,3 +166,49 @@ def test_traction_rows_bound_forward_and_braking_acceleration_less_while_turning
         for i in range(moving):
             assert rows_ok[i::moving].all() == (budget[i] <= 5.0)
     assert traction_rows(v, a_free, gain, SafetyConfig()) is None  # no limit set
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_barrier_margin_is_b_dot_plus_alpha_b(seed):
+    # psi = b' + alpha b of every pair, with b' by central differences along x + v t
+    x, v, _, _ = _state(seed)
+    distance, rate = 0.7, 8.0
+    psi = barrier_margin(x, v, distance, rate)
+    i, j = np.triu_indices(x.shape[0], 1)
+    eps = 1e-6
+
+    def b(t):
+        dx = (x[i] + v[i] * t) - (x[j] + v[j] * t)
+        return np.einsum("pk,pk->p", dx, dx) - distance**2
+
+    expected = (b(eps) - b(-eps)) / (2 * eps) + rate * b(0.0)
+    np.testing.assert_allclose(psi, expected, rtol=1e-7, atol=1e-6)
+
+
+def test_initial_states_drawn_in_the_barriers_safe_set():
+    kwargs = dict(radius=3.0, min_distance=1.0, speed=1.0)
+    redrawn = 0
+    for seed in range(40):
+        plain = initial_state(6, 2, np.random.default_rng(seed), **kwargs)
+        x, v = initial_state(6, 2, np.random.default_rng(seed), barrier=(0.6, 3.0), **kwargs)
+        assert barrier_margin(x, v, 0.6, 3.0).min() >= 0.0
+        if barrier_margin(*plain, 0.6, 3.0).min() >= 0.0:  # a first draw that passes is kept
+            assert np.array_equal(x, plain[0]) and np.array_equal(v, plain[1])
+        else:
+            redrawn += 1
+    assert 0 < redrawn < 40  # the condition binds on some draws, not all
+    # members at rest relative to each other inside a 6 m ball: no pair is 7 m apart
+    with pytest.raises(InvalidValueError, match="safe set"):
+        initial_state(6, 2, np.random.default_rng(0), barrier=(7.0, 3.0), radius=3.0, speed=0.0)
+    with pytest.raises(InvalidValueError, match="barrier D"):
+        initial_state(6, 2, np.random.default_rng(0), barrier=(-1.0, 3.0), **kwargs)
+
+
+def test_wmr_circle_starts_are_in_the_default_barriers_safe_set():
+    from swarm_env.scenarios.wmr_circle import DEFAULT_SAFETY, WmrConfig
+
+    cfg = DEFAULT_SAFETY
+    for seed in (0, 1050, 2):
+        for safety in (DEFAULT_SAFETY, None):  # the plain allocation starts the same
+            x, v = WmrConfig(seed=seed, safety=safety).initial_state(np.random.default_rng(seed))
+            assert barrier_margin(x, v, cfg.distance, cfg.approach_rate).min() >= 0.0

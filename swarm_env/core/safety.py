@@ -12,14 +12,14 @@ with ``dx = x_i - x_j``, ``dv = v_i - v_j`` and the barrier ``b = |dx|^2 - D^2``
     a_i = a0_i + g_i u_i,   a0_i = g_i u_in_i - (b_i / m_i) v_i + d_i / m_i
 
 (``a0`` is the acceleration without control).  Requiring ``b'' + 2 alpha b' + alpha^2 b
->= 0`` makes ``b`` obey a critically damped second-order inequality with the double
-root ``-alpha``, so ``b >= 0`` (``|dx| >= D``) holds for all time once it holds with
-``b' >= 0`` or, more generally, while ``b' + alpha b >= 0`` (Nguyen & Sreenath's
-exponential CBF; Xiao & Belta's high-order CBF).  Divided by ``2 |dx|`` it is one row of
-``G u <= h``:
+>= 0``, with two rates ``b'' + (alpha_1 + alpha_2) b' + alpha_1 alpha_2 b >= 0``, makes
+``psi = b' + alpha_1 b`` obey ``psi' + alpha_2 psi >= 0``: from any start with ``psi >= 0``
+both ``psi`` and ``b`` stay non-negative, so ``|dx| >= D`` holds for all time (Nguyen &
+Sreenath's exponential CBF; Xiao & Belta's high-order CBF).  Divided by ``2 |dx|`` it
+is one row of ``G u <= h``:
 
-    -n . (g_i u_i - g_j u_j) <= ( |dv|^2 + dx . (a0_i - a0_j) + 2 alpha dx . dv
-                                  + alpha^2 (|dx|^2 - D^2) / 2 ) / |dx|,
+    -n . (g_i u_i - g_j u_j) <= ( |dv|^2 + dx . (a0_i - a0_j) + (alpha_1 + alpha_2) dx . dv
+                                  + alpha_1 alpha_2 (|dx|^2 - D^2) / 2 ) / |dx|,
 
 ``n = dx / |dx|``: only the two members' forces along the line between them enter.
 A row that no force within the bounds can violate is dropped (a bound on its largest
@@ -46,6 +46,7 @@ from swarm_env.validation import positive_float
 __all__ = [
     "SafetyConfig",
     "acceleration_bounds",
+    "barrier_margin",
     "barrier_rows",
     "free_acceleration",
     "traction_rows",
@@ -62,8 +63,12 @@ class SafetyConfig:
         ``D``, m: the barrier keeps every pair of members at least this far apart.
         For robots: twice the footprint radius plus a margin for the tracking error.
     rate : float
-        ``alpha``, 1/s: the barrier's double root.  Larger lets pairs approach faster
-        before the constraint acts, and asks harder braking when it does.
+        ``alpha_2``, 1/s: the rate at which ``psi = b' + alpha_1 b`` may fall to zero.
+    approach_rate : float or None
+        ``alpha_1``, 1/s (default ``rate``: a double root). The barrier holds from any
+        start with ``b' + alpha_1 b >= 0``, i.e. a pair ``r`` apart (``b = r^2 - D^2``)
+        closing at ``s`` m/s is covered while ``2 r s <= alpha_1 b``; a larger
+        ``alpha_1`` covers faster approaches from the start and brakes them harder.
     acceleration : float or None
         Limit, m/s^2, on every axis of every member's total acceleration (repulsion,
         damping, disturbance and control); None for no limit.
@@ -85,6 +90,7 @@ class SafetyConfig:
 
     distance: float = 0.6
     rate: float = 3.0
+    approach_rate: float | None = None
     acceleration: float | None = None
     forward: float | None = None
     turn_coupling: float = 0.7
@@ -92,6 +98,9 @@ class SafetyConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "distance", positive_float("distance", self.distance))
         object.__setattr__(self, "rate", positive_float("rate", self.rate))
+        if self.approach_rate is not None:
+            rate1 = positive_float("approach_rate", self.approach_rate)
+            object.__setattr__(self, "approach_rate", rate1)
         for name in ("acceleration", "forward"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, positive_float(name, getattr(self, name)))
@@ -164,6 +173,18 @@ def _pairs(m: int) -> tuple[np.ndarray, np.ndarray]:
     return i, j
 
 
+def barrier_margin(x: np.ndarray, v: np.ndarray, distance: float, rate: float) -> np.ndarray:
+    """``psi = b' + alpha b`` of every pair (``b = |dx|^2 - D^2``), shape (M (M - 1) / 2,).
+
+    The barrier's safe set is ``psi >= 0`` for every pair: from there the rows of
+    :func:`barrier_rows` (with ``approach_rate = alpha``) keep every pair ``D`` apart.
+    """
+    i, j = _pairs(x.shape[0])
+    dx, dv = x[i] - x[j], v[i] - v[j]
+    b = np.einsum("pk,pk->p", dx, dx) - distance**2
+    return 2.0 * np.einsum("pk,pk->p", dx, dv) + rate * b
+
+
 def barrier_rows(
     x: np.ndarray,
     v: np.ndarray,
@@ -200,9 +221,10 @@ def barrier_rows(
     dvdv = np.einsum("pk,pk->p", diff[:, 1], diff[:, 1])
     r2 = dots[:, 0]
     r = np.sqrt(r2)
-    alpha = config.rate
-    rhs = dvdv + dots[:, 2] + 2.0 * alpha * dots[:, 1]
-    rhs += 0.5 * alpha**2 * (r2 - config.distance**2)
+    a2 = config.rate
+    a1 = a2 if config.approach_rate is None else config.approach_rate
+    rhs = dvdv + dots[:, 2] + (a1 + a2) * dots[:, 1]
+    rhs += 0.5 * a1 * a2 * (r2 - config.distance**2)
     rhs /= r
     nrm = dx / r[:, None]
     # A row can bind only if some force within the box makes its left side exceed h. Its

@@ -39,12 +39,13 @@ __all__ = ["DEFAULT_SAFETY", "WmrConfig", "build_two_loop"]
 
 #: The default safety constraints of ``wmr-circle``: pairs kept 0.6 m apart (the robots'
 #: 0.5 m collision distance plus 0.1 m for the tracking error of both robots), the
-#: barrier's double root at 3 rad/s, at most 10 m/s^2 of acceleration per axis, and
+#: barrier's rates 8 and 3 1/s (``b'' + 11 b' + 24 b >= 0``: from any start with
+#: ``b' + 8 b >= 0``), at most 10 m/s^2 of acceleration per axis, and
 #: ``|a . t| + 0.7 |a . n| <= 6 m/s^2`` along each member's motion (the robots' measured
 #: grip: 5.9 m/s^2 of forward acceleration when driving straight, 0.7 m/s^2 less per m/s^2
-#: of turning). Chosen on seeds 1000-1019 (``docs/robots.md``).
+#: of turning). Chosen on seeds 1000-1099 (``docs/robots.md``).
 DEFAULT_SAFETY = SafetyConfig(
-    distance=0.6, rate=3.0, acceleration=10.0, forward=6.0, turn_coupling=0.7
+    distance=0.6, rate=3.0, approach_rate=8.0, acceleration=10.0, forward=6.0, turn_coupling=0.7
 )
 
 
@@ -110,11 +111,21 @@ class WmrConfig:
         )
 
     def initial_state(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """Members around the reference's start point, moving with it."""
+        """Members around the reference's start point, moving with it, in the safe set.
+
+        Every pair starts 1 m apart or more and inside the safe set of the default
+        barrier (``b' + alpha b >= 0``, :data:`DEFAULT_SAFETY`; see
+        :func:`~swarm_env.core.simulation.initial_state`), whatever the allocation, so
+        the safe and the plain allocation start from the same states. A start outside it
+        can have a pair closing faster than the robots' tyres can brake.
+        """
         pos, vel, _ = self.reference.center(0.0)
+        barrier = self.safety or DEFAULT_SAFETY
+        rate = barrier.rate if barrier.approach_rate is None else barrier.approach_rate
         return initial_state(
-            self.num_members, 2, rng, radius=3.0, min_distance=1.0, center=pos, velocity=vel
-        )
+            self.num_members, 2, rng, radius=3.0, min_distance=1.0, center=pos, velocity=vel,
+            barrier=(barrier.distance, rate),
+        )  # fmt: skip
 
 
 def build_two_loop(config: WmrConfig, world=None) -> TwoLoop:

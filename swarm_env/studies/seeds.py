@@ -63,7 +63,9 @@ METRICS: dict[str, bool] = {
 }
 
 #: Settings a sweep may override, and their checks (see ``energetic-swarm seeds -h``).
-SETTINGS = ("duration", "window", "kp", "kd", "tracker_hz", "allocation")
+SETTINGS = (
+    "duration", "window", "kp", "kd", "tracker_hz", "allocation", "approach_rate", "forward"
+)  # fmt: skip
 ALLOCATIONS = ("safe", "plain")
 
 
@@ -106,6 +108,11 @@ def _wmr_config(params: dict[str, Any]):
         kwargs["duration"] = float(params["duration"])
     if params.get("allocation", "safe") == "plain":
         kwargs["safety"] = None
+    elif "approach_rate" in params or "forward" in params:
+        # forward = 0 turns the grip rows off
+        grip = {"forward": params["forward"] or None} if "forward" in params else {}
+        rate = {"approach_rate": params["approach_rate"]} if "approach_rate" in params else {}
+        kwargs["safety"] = replace(base.safety, **grip, **rate)
     return replace(base, **kwargs)
 
 
@@ -202,7 +209,9 @@ def run_seeds(
         Sweep folder (``results/`` per seed, then ``seeds.csv``, ``summary.*``).
     settings : dict, optional
         Overrides of the defaults: ``duration`` (s), ``window`` (s), ``kp``, ``kd``,
-        ``tracker_hz`` and ``allocation`` (``"safe"`` or ``"plain"``).
+        ``tracker_hz``, ``allocation`` (``"safe"`` or ``"plain"``), and for the safe
+        allocation the barrier's ``approach_rate`` (1/s) and the grip limit ``forward``
+        (m/s^2, 0 for none) of :class:`~swarm_env.core.safety.SafetyConfig`.
     workers, ray, address, progress
         As for :func:`~swarm_env.studies.sweep.run_sweep`.
     """
