@@ -329,3 +329,17 @@ def test_overlay_text_is_legible_at_the_video_sizes(world, width, height):
     assert glyph_height >= 0.035 * height  # >= 12 px at 360 rows, 25 px at 720
     assert glyph_height <= 0.08 * height
     assert (bright[:, 0] > height * 0.9).any()  # the caption at the bottom
+
+
+@pytest.mark.parametrize("size", range(8, 41))
+def test_every_character_is_drawn_at_the_start_of_a_line(size):
+    # Glyphs such as "t" at 12-13 px start one pixel left of the pen position; the
+    # overlay clips them to the box instead of dropping them.
+    from swarm_env.output.overlay import _glyph, _text_alpha
+
+    for char in "tTfjJ=|()0123456789abcxyzW":
+        glyph = _glyph(char, size)[0]
+        alpha = _text_alpha([char + " ="], size)
+        alone = _text_alpha([" ="], size)
+        # the character adds at least 60 % of its own ink to the line's coverage
+        assert alpha.sum() - alone.sum() >= 0.6 * glyph.sum(), (char, size)

@@ -79,11 +79,13 @@ def _text_alpha(lines: Sequence[str], size: int) -> NDArray[np.float32]:
         for char in line:
             glyph, left, top, advance = _glyph(char, size)
             y0, x0 = row * step + top, int(round(x)) + left
+            # a glyph may reach left of its pen position (left < 0): clip, never drop it
+            sy, sx = max(0, -y0), max(0, -x0)
             h = min(glyph.shape[0], alpha.shape[0] - y0)
             w = min(glyph.shape[1], alpha.shape[1] - x0)
-            if h > 0 and w > 0 and y0 >= 0 and x0 >= 0:
-                cell = alpha[y0 : y0 + h, x0 : x0 + w]
-                np.maximum(cell, glyph[:h, :w], out=cell)
+            if h > sy and w > sx:
+                cell = alpha[y0 + sy : y0 + h, x0 + sx : x0 + w]
+                np.maximum(cell, glyph[sy:h, sx:w], out=cell)
             x += advance
     return alpha
 
