@@ -621,6 +621,77 @@ def test_cloned_and_fine_tuned_virtual_policy_tracks_where_untrained_ones_fail(t
         assert before[k].metrics["center_rmse"] > 0.5 * worst  # untrained: no better
 
 
+def test_layer_fit_learns_the_labels_inside_the_layers():
+    """fit_layer_path: least squares on expert-labelled observations makes a SkipMlpPolicy
+    linear in the observation (the MLP's head columns zero) and equal to the labels at
+    every sample inside the boundary layers, and on fresh observations too."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from swarm_env.envs.expert import ExpertPolicy
+    from swarm_env.envs.vector import PointMassVectorEnv
+    from swarm_env.rl.imitation import fit_layer_path, policy_actions
+    from swarm_env.rl.networks import SkipMlpPolicy
+    from swarm_env.rl.vec_env import BatchedVecEnv
+
+    torch.set_num_threads(1)
+    model = PPO(
+        SkipMlpPolicy,
+        VecMonitor(BatchedVecEnv(2, {"action_mode": "virtual"})),
+        policy_kwargs={"net_arch": {"pi": [16], "vf": [16]}},
+        device="cpu",
+        seed=0,
+    )
+    env = PointMassVectorEnv(8, action_mode="virtual")
+    expert = ExpertPolicy(env)
+    sliding = env.expert_spec.layout.sliding
+
+    def rollout(seed: int) -> tuple[np.ndarray, np.ndarray]:
+        obs, _ = env.reset(seed=seed)
+        data = []
+        for _ in range(200):
+            label, _ = expert.predict(obs)
+            data.append((obs, label))
+            obs, *_ = env.step(label)
+        return np.concatenate([o for o, _ in data]), np.concatenate([a for _, a in data])
+
+    obs, label = rollout(0)
+    rms = fit_layer_path(model.policy, obs, label, sliding)
+    assert max(rms) < 1e-6, rms
+    n_obs = obs.shape[1]
+    assert not model.policy.action_net.weight[:, :-n_obs].abs().any()
+    fresh, fresh_label = rollout(1)
+    inside = (np.abs(fresh[:, sliding]) < 1.0) & (np.abs(fresh_label) < 1.0)
+    err = np.abs(policy_actions(model.policy, fresh) - fresh_label)
+    assert inside.mean() > 0.5 and err[inside].max() < 1e-4, err[inside].max()
+
+
+def test_layer_fit_of_some_entries_leaves_the_others_to_adam():
+    """clone_expert with layer_entries: those rows of the head read only the observation,
+    the others keep the MLP (trained by Adam)."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from swarm_env.rl.imitation import CloneConfig, clone_expert
+    from swarm_env.rl.networks import SkipMlpPolicy
+    from swarm_env.rl.vec_env import BatchedVecEnv
+
+    torch.set_num_threads(1)
+    venv = VecMonitor(BatchedVecEnv(2, {"action_mode": "virtual"}))
+    model = PPO(
+        SkipMlpPolicy, venv, policy_kwargs={"net_arch": {"pi": [16], "vf": [16]}},
+        device="cpu", seed=0,
+    )  # fmt: skip
+    cfg = CloneConfig(rounds=2, n_envs=8, steps=40, epochs=1, layer_fit=True,
+                      layer_entries=[2, 3])  # fmt: skip
+    history = clone_expert(model, {"action_mode": "virtual"}, cfg, seed=0)
+    assert len(history) == 2 and all(np.isfinite(h["loss"]) for h in history)
+    mlp_columns = model.policy.action_net.weight[:, :16]
+    assert not mlp_columns[2:].abs().any() and mlp_columns[:2].abs().all()
+
+
 @pytest.mark.slow
 def test_ppo_virtual_learns_on_its_training_episodes(tmp_path):
     """PPO from scratch (virtual mode, 40k steps): training episodes get longer and better.

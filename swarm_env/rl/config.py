@@ -218,6 +218,12 @@ def _floats(name: str, value: Any) -> list[float]:
     return [_real(0.0)(f"{name}[{i}]", v) for i, v in enumerate(value)]
 
 
+def _entries(name: str, value: Any) -> list[int]:
+    if not isinstance(value, list) or not value:
+        raise ConfigError(f"{name} must be a non-empty list of action entries, got {value!r}")
+    return [_integer(0)(f"{name}[{i}]", v) for i, v in enumerate(value)]
+
+
 _PRETRAIN: dict[str, Check] = {
     "rounds": _integer(1),
     "n_envs": _integer(1),
@@ -230,6 +236,8 @@ _PRETRAIN: dict[str, Check] = {
     "polish_epochs": _integer(0),
     "polish_learning_rate": _real(0.0, low_open=True),
     "refit_head": _boolean,
+    "layer_fit": _boolean,
+    "layer_entries": _entries,
     "critic_steps": _integer(0),
 }
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -25,7 +25,7 @@ import numpy as np
 from swarm_env.envs.expert import ExpertPolicy
 from swarm_env.envs.vector import PointMassVectorEnv
 
-__all__ = ["CloneConfig", "clone_expert", "policy_actions", "warm_up_critic"]
+__all__ = ["CloneConfig", "clone_expert", "fit_layer_path", "policy_actions", "warm_up_critic"]
 
 
 @dataclass(frozen=True)
@@ -56,6 +56,16 @@ class CloneConfig:
         Finally solve the linear action head by weighted least squares on all data
         (float64 normal equations with a small ridge): the exact optimum of the last
         layer for the learned features, without Adam's step-size jitter.
+    layer_fit : bool
+        Instead of Adam, after each round solve the action mean as a linear function of
+        the observation (:func:`fit_layer_path`, a ``SkipMlpPolicy``'s linear path; the
+        MLP's columns of the head are zero): per action entry, least squares on the
+        samples inside that entry's boundary layer, where the labels are linear in the
+        observation. Outside the layers the learner is that linear map, clipped to the
+        action bounds.
+    layer_entries : sequence of int, optional
+        The action entries ``layer_fit`` fits (default all). The others are fitted by
+        Adam as without ``layer_fit`` (the MLP and their rows of the head).
     critic_steps : int
         PPO steps with the actor frozen after cloning (0: none).
     """
@@ -71,6 +81,8 @@ class CloneConfig:
     polish_epochs: int = 0
     polish_learning_rate: float = 1e-4
     refit_head: bool = False
+    layer_fit: bool = False
+    layer_entries: Sequence[int] | None = None
     critic_steps: int = 0
 
 
@@ -171,7 +183,21 @@ def clone_expert(
         data_obs.append(flat_obs)
         data_act.append(flat_act)
         lr = cfg.learning_rate * (1.0 - 0.9 * k / max(cfg.rounds - 1, 1))
-        loss = _fit(model.policy, np.concatenate(data_obs), np.concatenate(data_act), cfg, lr, rng)
+        all_obs, all_act = np.concatenate(data_obs), np.concatenate(data_act)
+        n_act = all_act.shape[1]
+        linear: Sequence[int] = ()
+        if cfg.layer_fit:
+            linear = range(n_act) if cfg.layer_entries is None else cfg.layer_entries
+        if len(set(linear)) < n_act:  # Adam on the other entries (the linear ones weigh 0)
+            weights = np.ones(n_act) if cfg.action_weights is None else np.array(cfg.action_weights)
+            weights[list(linear)] = 0.0
+            adam_cfg = replace(cfg, action_weights=[float(w) for w in weights])
+            loss = _fit(model.policy, all_obs, all_act, adam_cfg, lr, rng)
+        if linear:
+            rms = fit_layer_path(model.policy, all_obs, all_act, env.expert_spec.layout.sliding,
+                                 entries=linear)  # fmt: skip
+            if len(set(linear)) == n_act:
+                loss = float(np.mean(np.square(rms)))
         history.append(
             {
                 "round": k,
@@ -236,6 +262,53 @@ def refit_action_head(
         head.bias.copy_(torch.as_tensor(coef[-1], dtype=head.bias.dtype))
     err = design @ coef - target
     return [float(v) for v in np.sqrt(np.mean(err**2, axis=0))]
+
+
+def fit_layer_path(
+    policy: Any, obs: np.ndarray, target: np.ndarray, sliding: slice,
+    entries: Sequence[int] | None = None,
+) -> list[float]:  # fmt: skip
+    """Fit a ``SkipMlpPolicy``'s action mean as a linear map of the observation.
+
+    Per action entry ``c``, the head's observation columns and bias solve the least
+    squares ``[obs, 1] w = target[:, c]`` (float64) over the samples inside entry ``c``'s
+    boundary layer (``|obs[:, sliding][:, c]| < 1``: the sliding entries are s / eps)
+    whose label is not at the action bound; the head's MLP columns are set to zero. Only
+    the rows of ``entries`` (default all) change.
+
+    Returns
+    -------
+    list of float
+        RMS error per fitted action entry on its in-layer samples.
+    """
+    import torch
+
+    n_obs = obs.shape[1]
+    head = policy.action_net
+    with torch.no_grad():
+        probe = torch.as_tensor(obs[:8])
+        latent = policy.mlp_extractor.forward_actor(
+            policy.extract_features(probe, policy.pi_features_extractor)
+        )
+    if latent.shape[1] < n_obs or not torch.equal(latent[:, -n_obs:], probe):
+        raise TypeError("fit_layer_path needs a policy whose head reads the observation "
+                        "last in its latent (SkipMlpPolicy)")  # fmt: skip
+    inside = (np.abs(obs[:, sliding]) < 1.0) & (np.abs(target) < 1.0)
+    with torch.no_grad():
+        weight = head.weight.detach().double().numpy().copy()
+        bias = head.bias.detach().double().numpy().copy()
+    rms = []
+    for c in range(target.shape[1]) if entries is None else entries:
+        weight[c] = 0.0
+        rows = inside[:, c]
+        design = np.hstack([obs[rows].astype(np.float64), np.ones((int(rows.sum()), 1))])
+        coef, *_ = np.linalg.lstsq(design, target[rows, c].astype(np.float64), rcond=None)
+        weight[c, -n_obs:], bias[c] = coef[:-1], coef[-1]
+        rms.append(float(np.sqrt(np.mean((design @ coef - target[rows, c]) ** 2))))
+    with torch.no_grad():
+        head.weight.copy_(torch.as_tensor(weight, dtype=head.weight.dtype))
+        head.bias.copy_(torch.as_tensor(bias, dtype=head.bias.dtype))
+    return rms
 
 
 def warm_up_critic(model: Any, steps: int, callback: Any = None) -> None:
