@@ -3,7 +3,7 @@
     energetic-swarm run regulation --out DIR      # Fig. 2
     energetic-swarm run wmr-circle --out DIR      # Figs. 3-4 with PyBullet robots and video
     energetic-swarm seeds wmr-circle --seeds 0-99 --out DIR   # distribution over seeds
-    energetic-swarm bench [allocation|model|robots|env|all]
+    energetic-swarm bench [allocation|model|robots|env|envelope|all]
     energetic-swarm envelope | envelope-check             # Fig. 1, fits (37)/(40)
     energetic-swarm train | compare | grid | sbs-video    # RL baselines
 
@@ -241,8 +241,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="speed benchmarks, ratios measured in one run")
     bench.add_argument(
-        "what", nargs="?", default="all", choices=("all", "allocation", "model", "robots", "env")
-    )
+        "what", nargs="?", default="all",
+        choices=("all", "allocation", "model", "robots", "env", "envelope"),
+    )  # fmt: skip
     bench.add_argument("--quick", action="store_true", help="fewer repeats")
     bench.set_defaults(func=_cmd_bench)
 
