@@ -48,14 +48,13 @@ def test_models_are_small_and_carry_their_training_metadata():
 
 @pytest.mark.slow
 def test_pure_policy_meets_its_target(paired):
-    """No expert at run time: center RMSE <= 1.5x and T error <= 2x the expert's (means
-    over the paired episodes), no termination. The J error is held to what the shipped
-    model reaches, <= 3.5x: the issue's 2x is missed (docs/rl.md, about 2.6x)."""
+    """No expert at run time: center RMSE <= 1.5x, T and J errors <= 2x the expert's
+    (means over the paired episodes), no termination."""
     expert, model = paired["expert"], paired[str(VIRTUAL)]
     assert not any(r.metrics["terminated"] for r in model)
     assert _mean(model, "center_rmse") <= 1.5 * _mean(expert, "center_rmse")
     assert _mean(model, "temperature_error") <= 2.0 * _mean(expert, "temperature_error")
-    assert _mean(model, "potential_error") <= 3.5 * _mean(expert, "potential_error")
+    assert _mean(model, "potential_error") <= 2.0 * _mean(expert, "potential_error")
 
 
 @pytest.mark.slow
