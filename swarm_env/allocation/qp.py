@@ -383,6 +383,7 @@ class QPAllocator:
         row_tol = 1e-9 * max(1.0, float(np.max(np.abs(h))))
         use = start.copy()
         iters = 0
+        box: dict[str, bool] = {}  # whether the box alone meets B u = nu: the same every round
         for _ in range(_MAX_ROUNDS):
             sub = (G[use], h[use]) if use.any() else None
             if fallback:
@@ -390,7 +391,7 @@ class QPAllocator:
             elif sub is None:
                 res = self._solve_bounded(B, nu, target, 0.0, lo, hi, u_p, tol)
             else:
-                res = self._solve_rows(B, nu, target, lo, hi, u_p, tol, sub)
+                res = self._solve_rows(B, nu, target, lo, hi, u_p, tol, sub, box)
             iters += res.iterations
             extra = (G @ res.u - h > row_tol) & ~use
             if not extra.any():
@@ -408,8 +409,9 @@ class QPAllocator:
         feasible = res.feasible and viol <= row_tol
         return AllocationResult(res.u, res.status, res.residual, iters, res.method, feasible, viol)
 
-    def _solve_rows(self, B, nu, target, lo, hi, u_p, tol, rows) -> AllocationResult:
-        """Steps 3-5 with inequality rows."""
+    def _solve_rows(self, B, nu, target, lo, hi, u_p, tol, rows, box=None) -> AllocationResult:
+        """Steps 3-5 with inequality rows (``box`` caches the box-only check across the
+        rounds of one constraint generation)."""
         G, h = rows
         status, iters, _, x, *_ = self._run_osqp(B, target, lo, hi, u_p, rows)
         if x is not None and status != -1:
@@ -435,8 +437,13 @@ class QPAllocator:
                 )
         box_ok = within(u_p, lo, hi)
         if not box_ok:
-            plain = min_residual_lp(B, target, lo, hi)
-            box_ok = plain is not None and residual(B, plain[1], nu) <= tol
+            if box is not None and "ok" in box:
+                box_ok = box["ok"]
+            else:
+                plain = min_residual_lp(B, target, lo, hi)
+                box_ok = plain is not None and residual(B, plain[1], nu) <= tol
+                if box is not None:
+                    box["ok"] = box_ok
         return self._fallback(B, nu, lo, hi, u_p, tol, iters, rows, box_ok=box_ok)
 
     def _refine(self, B, nu, lo, hi, u0, tol, iters) -> AllocationResult:
