@@ -287,8 +287,8 @@ def _safety_rollout(M: int, steps: int, seed: int = 0):
     sim.reset(x0, v0)
     problems = []
     for _ in range(steps):
-        ev = model.evaluate(sim.x, sim.v)
-        nu = sim.controller.compute(ev, sim.reference.sample(sim.t)).nu
+        rec = sim.control()  # the step's own evaluation and nu, then its integration below
+        ev, nu = rec.evaluation, rec.control.nu
         a_free = free_acceleration(
             model.gain, model.damping_rate, params.mass, sim.v, ev.interaction, None
         )
@@ -296,7 +296,7 @@ def _safety_rollout(M: int, steps: int, seed: int = 0):
         rows = barrier_rows(sim.x, sim.v, a_free, model.gain, cfg, lo, hi)
         G, h = (None, None) if rows is None else rows[:2]
         problems.append((ev.effectiveness, nu, lo, hi, G, h, sim.x.copy(), sim.v.copy(), a_free))
-        sim.step()
+        sim.advance(rec.u, interaction=ev.interaction)
     return problems, cfg, model.gain
 
 

@@ -393,19 +393,15 @@ class QPAllocator:
             else:
                 res = self._solve_rows(B, nu, target, lo, hi, u_p, tol, sub, box)
             iters += res.iterations
-            extra = (G @ res.u - h > row_tol) & ~use
+            gu = G @ res.u
+            extra = (gu - h > row_tol) & ~use
             if not extra.any():
                 break
             use |= extra
-        gu = G @ res.u
         viol = max(0.0, float(np.max(gu - h)))
         if res.status == "optimal" and self._ws is not None:
             # the rows held at this answer, as a mask over all rows: the next warm start
-            self._ws = (
-                self._ws[0],
-                self._ws[1],
-                gu >= h - 1e-9 * max(1.0, float(np.max(np.abs(h)))),
-            )
+            self._ws = (self._ws[0], self._ws[1], gu >= h - row_tol)
         feasible = res.feasible and viol <= row_tol
         return AllocationResult(res.u, res.status, res.residual, iters, res.method, feasible, viol)
 

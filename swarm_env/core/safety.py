@@ -107,6 +107,12 @@ class SafetyConfig:
         coupling = positive_float("turn_coupling", self.turn_coupling, allow_zero=True)
         object.__setattr__(self, "turn_coupling", coupling)
 
+    @property
+    def first_rate(self) -> float:
+        """``alpha_1``, 1/s: ``approach_rate``, or ``rate`` when that is None (a double
+        root); the safe set is ``b' + alpha_1 b >= 0``."""
+        return self.rate if self.approach_rate is None else self.approach_rate
+
 
 def free_acceleration(
     gain: np.ndarray,
@@ -221,8 +227,7 @@ def barrier_rows(
     dvdv = np.einsum("pk,pk->p", diff[:, 1], diff[:, 1])
     r2 = dots[:, 0]
     r = np.sqrt(r2)
-    a2 = config.rate
-    a1 = a2 if config.approach_rate is None else config.approach_rate
+    a1, a2 = config.first_rate, config.rate
     rhs = dvdv + dots[:, 2] + (a1 + a2) * dots[:, 1]
     rhs += 0.5 * a1 * a2 * (r2 - config.distance**2)
     rhs /= r
@@ -268,9 +273,11 @@ def traction_rows(
     (G, h) with ``G`` (4 M', M n), or None when no member moves faster than 0.3 m/s.
     """
     m, n = v.shape
+    if config.forward is None or n != 2:
+        return None
     speed = np.sqrt(np.einsum("ij,ij->i", v, v))
     moving = np.flatnonzero(speed > 0.3)
-    if config.forward is None or moving.size == 0 or n != 2:
+    if moving.size == 0:
         return None
     t = v[moving] / speed[moving, None]
     nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)

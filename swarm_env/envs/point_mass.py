@@ -14,8 +14,7 @@ from swarm_env.core.simulation import SwarmSimulation
 from swarm_env.envs.base import SwarmEnvBase
 from swarm_env.envs.spec import PALETTE, PlantStep
 from swarm_env.envs.tasks import TASKS, circle_task, regulation_task
-from swarm_env.errors import InvalidValueError
-from swarm_env.scenarios.wmr_circle import DEFAULT_SAFETY
+from swarm_env.scenarios.wmr_circle import safety_option
 from swarm_env.validation import check_options, choice, positive_int
 
 __all__ = ["EnergeticSwarmPointMassEnv"]
@@ -215,16 +214,7 @@ class EnergeticSwarmPointMassEnv(SwarmEnvBase):
             arena_radius=arena_radius,
             collision_distance=collision_distance,
         )
-        if safety is None or safety is False:
-            self.safety = None
-        elif safety is True:
-            self.safety = DEFAULT_SAFETY
-        elif isinstance(safety, SafetyConfig):
-            self.safety = safety
-        else:
-            raise InvalidValueError(
-                f"safety must be True, False, a SafetyConfig or None, got {safety!r}"
-            )
+        self.safety = None if safety is None else safety_option(safety)
         self.width = positive_int("width", width, 16)
         self.height = positive_int("height", height, 16)
         self._sim: SwarmSimulation | None = None

@@ -17,7 +17,7 @@ from swarm_env.envs.tasks import circle_task
 from swarm_env.robots.model import RobotModel
 from swarm_env.robots.two_loop import TwoLoop
 from swarm_env.robots.world import RobotWorld
-from swarm_env.scenarios.wmr_circle import DEFAULT_SAFETY, WmrConfig, build_two_loop
+from swarm_env.scenarios.wmr_circle import WmrConfig, build_two_loop, safety_option
 from swarm_env.validation import check_options, choice, positive_int
 
 __all__ = ["EnergeticSwarmEnv"]
@@ -387,12 +387,5 @@ def _configure(
     if loop:
         changes["loop"] = dataclasses.replace(config.loop, **loop)
     if safety is not None:
-        if isinstance(safety, (bool, np.bool_)):
-            changes["safety"] = DEFAULT_SAFETY if safety else None
-        elif isinstance(safety, SafetyConfig):
-            changes["safety"] = safety
-        else:
-            raise ValueError(
-                f"safety must be True, False, a SafetyConfig or None, got {safety!r}"
-            )
+        changes["safety"] = safety_option(safety)
     return dataclasses.replace(config, **changes) if changes else config

@@ -188,7 +188,8 @@ def clone_expert(
         linear: Sequence[int] = ()
         if cfg.layer_fit:
             linear = range(n_act) if cfg.layer_entries is None else cfg.layer_entries
-        if len(set(linear)) < n_act:  # Adam on the other entries (the linear ones weigh 0)
+        fitted = len(set(linear))
+        if fitted < n_act:  # Adam on the other entries (the linear ones weigh 0)
             weights = np.ones(n_act) if cfg.action_weights is None else np.array(cfg.action_weights)
             weights[list(linear)] = 0.0
             adam_cfg = replace(cfg, action_weights=[float(w) for w in weights])
@@ -196,12 +197,12 @@ def clone_expert(
         if linear:
             rms = fit_layer_path(model.policy, all_obs, all_act, env.expert_spec.layout.sliding,
                                  entries=linear)  # fmt: skip
-            if len(set(linear)) == n_act:
+            if fitted == n_act:
                 loss = float(np.mean(np.square(rms)))
         history.append(
             {
                 "round": k,
-                "samples": int(sum(len(o) for o in data_obs)),
+                "samples": len(all_obs),
                 "loss": loss,
                 "action_rmse_before_fit": float(np.sqrt(np.mean((before - flat_act) ** 2))),
                 "wall_time_s": time.perf_counter() - t0,
@@ -209,23 +210,22 @@ def clone_expert(
         )
     env.close()
     if cfg.polish_epochs:
-        loss = _fit(model.policy, np.concatenate(data_obs), np.concatenate(data_act), cfg,
-                    cfg.polish_learning_rate, rng, cfg.polish_epochs)  # fmt: skip
+        loss = _fit(model.policy, all_obs, all_act, cfg, cfg.polish_learning_rate, rng,
+                    cfg.polish_epochs)  # fmt: skip
         history.append(
             {
                 "round": "polish",
-                "samples": int(sum(len(o) for o in data_obs)),
+                "samples": len(all_obs),
                 "loss": loss,
                 "wall_time_s": time.perf_counter() - t0,
             }
         )
     if cfg.refit_head:
-        residual = refit_action_head(model.policy, np.concatenate(data_obs),
-                                     np.concatenate(data_act))  # fmt: skip
+        residual = refit_action_head(model.policy, all_obs, all_act)
         history.append(
             {
                 "round": "refit_head",
-                "samples": int(sum(len(o) for o in data_obs)),
+                "samples": len(all_obs),
                 "action_rmse": residual,
                 "wall_time_s": time.perf_counter() - t0,
             }

@@ -427,9 +427,7 @@ class RobotWorld:
         projection_matrix: ArrayLike,
         width: int,
         height: int,
-        *,
-        robots_mask: bool = False,
-    ) -> NDArray[np.uint8] | tuple[NDArray[np.uint8], NDArray[np.bool_]]:
+    ) -> NDArray[np.uint8]:
         """Render the scene with PyBullet's TinyRenderer (works headless).
 
         Parameters
@@ -439,15 +437,11 @@ class RobotWorld:
             built by :mod:`swarm_env.output.render`.
         width, height : int
             Image size, pixels.
-        robots_mask : bool
-            Also return which pixels show a robot (from the renderer's segmentation), so
-            overlays can be drawn under the robots.
 
         Returns
         -------
         (height, width, 3) uint8 array
-            RGB image, row 0 at the top; with ``robots_mask`` a pair (image, (height,
-            width) bool array).
+            RGB image, row 0 at the top.
 
         Raises
         ------
@@ -460,13 +454,13 @@ class RobotWorld:
         w = integer("width", width, 1)
         h = integer("height", height, 1)
         # PyBullet takes the 16 entries in column-major order.
-        _, _, rgba, _, seg = p.getCameraImage(
+        _, _, rgba, _, _ = p.getCameraImage(
             w,
             h,
             viewMatrix=view.flatten(order="F").tolist(),
             projectionMatrix=proj.flatten(order="F").tolist(),
             renderer=p.ER_TINY_RENDERER,
-            flags=0 if robots_mask else p.ER_NO_SEGMENTATION_MASK,
+            flags=p.ER_NO_SEGMENTATION_MASK,
             shadow=0,
             lightDirection=(0.3, -0.4, 1.0),
             lightAmbientCoeff=0.7,
@@ -475,11 +469,7 @@ class RobotWorld:
             physicsClientId=cid,
         )
         image = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
-        rgb = np.ascontiguousarray(image[:, :, :3])
-        if not robots_mask:
-            return rgb
-        ids = np.asarray(seg).reshape(h, w)
-        return rgb, (ids >= 0) & (ids != self._plane)
+        return np.ascontiguousarray(image[:, :, :3])
 
     # ------------------------------------------------------------------ copies
     def __getstate__(self) -> dict[str, Any]:

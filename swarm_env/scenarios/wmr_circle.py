@@ -35,7 +35,7 @@ from swarm_env.core.sliding import SlidingController
 from swarm_env.errors import InvalidValueError
 from swarm_env.robots.two_loop import TwoLoop, TwoLoopConfig
 
-__all__ = ["DEFAULT_SAFETY", "WmrConfig", "build_two_loop"]
+__all__ = ["DEFAULT_SAFETY", "WmrConfig", "build_two_loop", "safety_option"]
 
 #: The default safety constraints of ``wmr-circle``: pairs kept 0.6 m apart (the robots'
 #: 0.5 m collision distance plus 0.1 m for the tracking error of both robots), the
@@ -47,6 +47,22 @@ __all__ = ["DEFAULT_SAFETY", "WmrConfig", "build_two_loop"]
 DEFAULT_SAFETY = SafetyConfig(
     distance=0.6, rate=3.0, approach_rate=8.0, acceleration=10.0, forward=6.0, turn_coupling=0.7
 )
+
+
+def safety_option(safety: object) -> SafetyConfig | None:
+    """The envs' ``safety`` keyword: True -> :data:`DEFAULT_SAFETY`, False -> None (the
+    paper's plain allocation), a :class:`SafetyConfig` as given.
+
+    Raises
+    ------
+    InvalidValueError
+        For anything else.
+    """
+    if isinstance(safety, (bool, np.bool_)):
+        return DEFAULT_SAFETY if safety else None
+    if isinstance(safety, SafetyConfig):
+        return safety
+    raise InvalidValueError(f"safety must be True, False, a SafetyConfig or None, got {safety!r}")
 
 
 @dataclass(frozen=True)
@@ -121,10 +137,9 @@ class WmrConfig:
         """
         pos, vel, _ = self.reference.center(0.0)
         barrier = self.safety or DEFAULT_SAFETY
-        rate = barrier.rate if barrier.approach_rate is None else barrier.approach_rate
         return initial_state(
             self.num_members, 2, rng, radius=3.0, min_distance=1.0, center=pos, velocity=vel,
-            barrier=(barrier.distance, rate),
+            barrier=(barrier.distance, barrier.first_rate),
         )  # fmt: skip
 
 

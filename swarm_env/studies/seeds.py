@@ -108,11 +108,10 @@ def _wmr_config(params: dict[str, Any]):
         kwargs["duration"] = float(params["duration"])
     if params.get("allocation", "safe") == "plain":
         kwargs["safety"] = None
-    elif "approach_rate" in params or "forward" in params:
-        # forward = 0 turns the grip rows off
-        grip = {"forward": params["forward"] or None} if "forward" in params else {}
-        rate = {"approach_rate": params["approach_rate"]} if "approach_rate" in params else {}
-        kwargs["safety"] = replace(base.safety, **grip, **rate)
+    elif safety := {k: params[k] for k in ("approach_rate", "forward") if k in params}:
+        if "forward" in safety:
+            safety["forward"] = safety["forward"] or None  # 0 turns the grip rows off
+        kwargs["safety"] = replace(base.safety, **safety)
     return replace(base, **kwargs)
 
 

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from swarm_env.allocation.pinv import residual
 from swarm_env.output.recording import Recorder, RunResult, swarm_metrics, write_json
 from swarm_env.scenarios.wmr_circle import WmrConfig, build_two_loop
 from swarm_env.validation import choice, integer
@@ -260,9 +261,7 @@ def _record(rec: Recorder, tick, model, config: WmrConfig) -> dict[str, Any]:
         status=step.allocation.status,
         residual=step.allocation.residual,
         # B u - nu recomputed here from what the model applied, not taken from the solver
-        allocation_error=float(
-            np.max(np.abs(step.evaluation.effectiveness @ step.u.ravel() - step.control.nu))
-        ),
+        allocation_error=residual(step.evaluation.effectiveness, step.u.ravel(), step.control.nu),
         inequality_violation=step.allocation.inequality_violation,
         safety_rows=step.safety_rows,
         bound=math.nan if step.bound is None else step.bound,
