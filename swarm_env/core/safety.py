@@ -36,11 +36,12 @@ allocation (:mod:`swarm_env.allocation`) sees only bounds and rows.
 
 from __future__ import annotations
 
-import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from swarm_env.core.neighbours import all_pairs, close_pairs
 from swarm_env.validation import positive_float
 
 __all__ = [
@@ -173,22 +174,28 @@ def acceleration_bounds(
     return new_lo, new_hi
 
 
-@functools.lru_cache(maxsize=16)
-def _pairs(m: int) -> tuple[np.ndarray, np.ndarray]:
-    i, j = np.triu_indices(m, 1)
-    return i, j
+def barrier_margin(
+    x: np.ndarray, v: np.ndarray, distance: float, rate: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``psi = b' + alpha b`` (``b = |dx|^2 - D^2``) of the pairs where it can be negative.
 
+    A pair ``r`` apart has ``psi >= -2 r |dv| + alpha (r^2 - D^2)``, which is positive
+    beyond ``r* = (s + sqrt(s^2 + alpha^2 D^2)) / alpha`` for ``s`` the largest relative
+    speed; only pairs within ``r*`` are returned (found by :func:`close_pairs`).
 
-def barrier_margin(x: np.ndarray, v: np.ndarray, distance: float, rate: float) -> np.ndarray:
-    """``psi = b' + alpha b`` of every pair (``b = |dx|^2 - D^2``), shape (M (M - 1) / 2,).
-
-    The barrier's safe set is ``psi >= 0`` for every pair: from there the rows of
-    :func:`barrier_rows` (with ``approach_rate = alpha``) keep every pair ``D`` apart.
+    Returns
+    -------
+    psi : (p,) array, m^2/s
+    i, j : (p,) int arrays
+        The pairs, ``i < j``.
     """
-    i, j = _pairs(x.shape[0])
+    dev = v - v.mean(axis=0)
+    s = 2.0 * float(np.sqrt(np.einsum("ij,ij->i", dev, dev).max())) if len(v) else 0.0
+    reach = (s + math.sqrt(s * s + (rate * distance) ** 2)) / rate
+    i, j = close_pairs(x, reach * (1.0 + 1e-9))
     dx, dv = x[i] - x[j], v[i] - v[j]
     b = np.einsum("pk,pk->p", dx, dx) - distance**2
-    return 2.0 * np.einsum("pk,pk->p", dx, dv) + rate * b
+    return 2.0 * np.einsum("pk,pk->p", dx, dv) + rate * b, i, j
 
 
 def barrier_rows(
@@ -219,7 +226,7 @@ def barrier_rows(
         when no pair can be brought to violate its barrier.
     """
     m, n = x.shape
-    i, j = _pairs(m)
+    i, j = all_pairs(m)
     state = np.concatenate([x, v, a_free], axis=1)
     diff = (state[i] - state[j]).reshape(-1, 3, n)  # (pairs, [dx, dv, da], n)
     dx = diff[:, 0]

@@ -19,18 +19,16 @@ import numpy as np
 
 from swarm_env.allocation import AllocationResult, QPAllocator, allocate
 from swarm_env.core.model import SwarmEvaluation, SwarmModel
+from swarm_env.core.placement import initial_state
 from swarm_env.core.references import Reference
 from swarm_env.core.safety import (
     SafetyConfig,
     acceleration_bounds,
-    barrier_margin,
     barrier_rows,
     free_acceleration,
     traction_rows,
 )
 from swarm_env.core.sliding import ControlOutput, SlidingController
-from swarm_env.errors import InvalidValueError
-from swarm_env.validation import positive_float
 
 __all__ = [
     "SinusoidalDisturbance",
@@ -111,71 +109,6 @@ class StepRecord:
     bound: float | None
     u: np.ndarray = field(repr=False)
     safety_rows: int = 0
-
-
-def initial_state(
-    num_members: int,
-    dim: int,
-    rng: np.random.Generator,
-    *,
-    radius: float = 3.0,
-    speed: float = 1.0,
-    min_distance: float = 0.5,
-    center: np.ndarray | None = None,
-    velocity: np.ndarray | None = None,
-    barrier: tuple[float, float] | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Random initial positions in a ball and Gaussian velocities.
-
-    Positions are drawn uniformly in a ball of ``radius`` around ``center`` with
-    every pair at least ``min_distance`` apart (rejection sampling); velocities
-    are ``velocity + speed * N(0, I)``, so T > 0 and B has full rank.
-
-    ``barrier = (D, alpha)`` redraws the whole state until it lies in the safe set of
-    the pairwise barrier ``b = |dx|^2 - D^2`` (:mod:`swarm_env.core.safety`): every pair
-    has ``b' + alpha b >= 0``, i.e. a pair ``r`` apart closes at no more than
-    ``alpha (r^2 - D^2) / (2 r)`` m/s.  The barrier keeps pairs apart only from that set;
-    outside it a pair may already be closing faster than any admissible braking stops.
-    A draw that passes on the first try is the draw without ``barrier``.
-
-    Returns
-    -------
-    x, v : (M, n) arrays
-    """
-    if barrier is not None:
-        distance, rate = (
-            positive_float("barrier D", barrier[0]),
-            positive_float("barrier alpha", barrier[1]),
-        )
-        for _ in range(1000):
-            x, v = initial_state(
-                num_members, dim, rng, radius=radius, speed=speed,
-                min_distance=min_distance, center=center, velocity=velocity,
-            )  # fmt: skip
-            if np.all(barrier_margin(x, v, distance, rate) >= 0.0):
-                return x, v
-        raise InvalidValueError(
-            f"no initial state in 1000 draws lies in the safe set of barrier={barrier!r}: "
-            f"use a smaller distance, a larger rate or a lower speed (got speed={speed})"
-        )
-    center = np.zeros(dim) if center is None else np.asarray(center, dtype=float)
-    velocity = np.zeros(dim) if velocity is None else np.asarray(velocity, dtype=float)
-    pts: list[np.ndarray] = []
-    for _ in range(10000 * num_members):
-        p = rng.normal(size=dim)
-        p *= radius * rng.uniform() ** (1.0 / dim) / max(np.linalg.norm(p), 1e-12)
-        if all(np.linalg.norm(p - q) >= min_distance for q in pts):
-            pts.append(p)
-            if len(pts) == num_members:
-                break
-    else:
-        raise ValueError(
-            f"cannot place {num_members} members {min_distance} m apart in a ball of "
-            f"radius {radius} m; use a larger radius or a smaller min_distance"
-        )
-    x = np.array(pts) + center
-    v = velocity + speed * rng.normal(size=(num_members, dim))
-    return x, v
 
 
 class SwarmSimulation:

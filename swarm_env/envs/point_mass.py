@@ -141,7 +141,8 @@ class EnergeticSwarmPointMassEnv(SwarmEnvBase):
 
     Terminated when two members come closer than ``collision_distance`` (default
     0.4 m, the robots' 2 x body radius; 0 disables), a member is farther than
-    ``arena_radius`` (default 20 m) from the desired center, the state becomes
+    ``arena_radius`` (default: the task's, 20 m at the paper's member counts) from the
+    desired center, the state becomes
     non-finite, or two members coincide (``CoincidentMembersError`` is caught; the
     last finite observation is returned). ``info["termination"]`` names the cause.
     Truncated by the registered ``TimeLimit`` after 1800 steps (30 s).
@@ -162,7 +163,7 @@ class EnergeticSwarmPointMassEnv(SwarmEnvBase):
 
     ``gymnasium.make("EnergeticSwarmPointMass-v0", task="circle", num_members=None,
     dim=2, render_mode=None, action_mode="virtual", residual_scale=0.25,
-    compute_min_bound=False, reward_weights=None, arena_radius=20.0,
+    compute_min_bound=False, reward_weights=None, arena_radius=None,
     collision_distance=0.4, safety=None, width=320, height=320)``. ``num_members``
     defaults to the task's (6 / 20); the circle needs ``dim >= 2``. ``safety=True`` adds
     the robots' pairwise collision barriers and acceleration limits
@@ -191,7 +192,7 @@ class EnergeticSwarmPointMassEnv(SwarmEnvBase):
         residual_scale: float = 0.25,
         compute_min_bound: bool = False,
         reward_weights: Mapping[str, float] | None = None,
-        arena_radius: float = 20.0,
+        arena_radius: float | None = None,
         collision_distance: float = 0.4,
         safety: bool | SafetyConfig | None = None,
         width: int = 320,
@@ -211,7 +212,7 @@ class EnergeticSwarmPointMassEnv(SwarmEnvBase):
             residual_scale=residual_scale,
             compute_min_bound=compute_min_bound,
             reward_weights=reward_weights,
-            arena_radius=arena_radius,
+            arena_radius=spec.arena_radius if arena_radius is None else arena_radius,
             collision_distance=collision_distance,
         )
         self.safety = None if safety is None else safety_option(safety)

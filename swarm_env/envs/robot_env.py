@@ -14,6 +14,7 @@ from swarm_env.core.safety import SafetyConfig
 from swarm_env.envs.base import SwarmEnvBase
 from swarm_env.envs.spec import CONTROL_HZ, RENDER_MODES, PlantStep
 from swarm_env.envs.tasks import circle_task
+from swarm_env.errors import InvalidValueError
 from swarm_env.robots.model import RobotModel
 from swarm_env.robots.two_loop import TwoLoop
 from swarm_env.robots.world import RobotWorld
@@ -33,6 +34,7 @@ _MAKE_OPTIONS = (
     "height",
     "camera",
     "config",
+    "num_members",
     "window",
     "kp",
     "kd",
@@ -102,7 +104,8 @@ class EnergeticSwarmEnv(SwarmEnvBase):
     ## Episode end
 
     Terminated when two members come closer than 2 x body radius (0.5 m with the
-    packaged robot), a member is farther than ``arena_radius`` (default 20 m) from the
+    packaged robot), a member is farther than ``arena_radius`` (default: the task's,
+    20 m for six robots) from the
     desired center, the state becomes non-finite, or two members coincide.
     ``info["termination"]`` names the cause; ``info["robot_collision"]`` reports robots
     (not members) closer than 0.5 m at any tracker step of the tick. Truncated by the
@@ -120,11 +123,13 @@ class EnergeticSwarmEnv(SwarmEnvBase):
 
     ``gymnasium.make("EnergeticSwarm-v0", render_mode=None, action_mode="virtual",
     residual_scale=0.25, compute_min_bound=False, reward_weights=None,
-    arena_radius=20.0, width=320, height=240, camera="follow", config=None,
-    window=None, kp=None, kd=None, tracker_hz=None, safety=None)``.
+    arena_radius=None, width=320, height=240, camera="follow", config=None,
+    num_members=None, window=None, kp=None, kd=None, tracker_hz=None, safety=None)``.
 
     * ``config``: a :class:`~swarm_env.scenarios.wmr_circle.WmrConfig` (default
       ``WmrConfig()``; its seed and duration are not used).
+    * ``num_members``: robots (default ``config.num_members``, 6); the task is posed per
+      member (:meth:`WmrConfig.with_members`), as ``run wmr-circle --members M``.
     * ``window`` (s), ``kp``, ``kd``, ``tracker_hz`` override ``config.loop``
       (:class:`~swarm_env.robots.two_loop.TwoLoopConfig`: a window that is not a whole
       number of control periods or a non-positive gain raises ``ValueError``).
@@ -163,11 +168,12 @@ class EnergeticSwarmEnv(SwarmEnvBase):
         residual_scale: float = 0.25,
         compute_min_bound: bool = False,
         reward_weights: Mapping[str, float] | None = None,
-        arena_radius: float = 20.0,
+        arena_radius: float | None = None,
         width: int = 320,
         height: int = 240,
         camera: str = "follow",
         config: WmrConfig | None = None,
+        num_members: int | None = None,
         window: float | None = None,
         kp: float | None = None,
         kd: float | None = None,
@@ -179,19 +185,22 @@ class EnergeticSwarmEnv(SwarmEnvBase):
         if config is None:
             config = WmrConfig()
         elif not isinstance(config, WmrConfig):
-            raise ValueError(f"config must be a WmrConfig, got {type(config).__name__}")
+            raise InvalidValueError(f"config must be a WmrConfig, got {type(config).__name__}")
+        if num_members is not None:
+            config = config.with_members(positive_int("num_members", num_members, 2))
         self.config = _configure(config, window, kp, kd, tracker_hz, safety)
         self.robot = RobotModel.from_urdf()
         if render_mode is not None:
             choice("render_mode", render_mode, self.metadata["render_modes"])
+        task = circle_task(self.config)
         super().__init__(
-            circle_task(self.config),
+            task,
             render_mode=None if render_mode == "human" else render_mode,
             action_mode=action_mode,
             residual_scale=residual_scale,
             compute_min_bound=compute_min_bound,
             reward_weights=reward_weights,
-            arena_radius=arena_radius,
+            arena_radius=task.arena_radius if arena_radius is None else arena_radius,
             collision_distance=2.0 * self.robot.body_radius,
         )
         self.render_mode = render_mode

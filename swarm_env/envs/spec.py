@@ -75,6 +75,9 @@ class TaskSpec:
         Desired center path (first two axes), for rendering.
     view_radius : float, m
         Half-width of the rendered ground area around the origin.
+    arena_radius : float, m
+        A member farther than this from the desired center ends an episode (20 m for
+        the paper's member counts, grown with the room per member).
     """
 
     name: str
@@ -90,6 +93,7 @@ class TaskSpec:
     phase_rate: float
     path: np.ndarray | None
     view_radius: float
+    arena_radius: float = 20.0
 
 
 @dataclass

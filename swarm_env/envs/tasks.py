@@ -10,9 +10,11 @@
     center held at the origin, T_des = 1, J_des = 200, unbounded pinv allocation, no
     disturbance.
 
-Other member counts keep each member's share of the potential (``J_des`` scales with
-``M / M_paper``) and the density of the initial placement (its radius scales with
-``(M / M_paper)^(1/n)`` when M is larger); the action's J channel scales with J_des.
+Other member counts pose the same task per member
+(:class:`~swarm_env.scenarios.scaling.MemberScale`): the room per member, each member's
+total interaction and the energy per member are kept, so J_des, the start ball, the arena
+and the J channel of the action grow with M; both envs and ``run``/``seeds`` use the
+same definition.
 """
 
 from __future__ import annotations
@@ -25,12 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.core.params import SwarmParams
+from swarm_env.core.placement import initial_state, required_radius
 from swarm_env.core.references import Circle, Constant, Reference
-from swarm_env.core.simulation import initial_state
 from swarm_env.envs.spec import TaskSpec
+from swarm_env.errors import InvalidValueError
 from swarm_env.scenarios.regulation import RegulationConfig
-from swarm_env.scenarios.wmr_circle import WmrConfig
+from swarm_env.scenarios.scaling import MemberScale
+from swarm_env.scenarios.wmr_circle import BASE_MEMBERS, BASE_POTENTIAL, WmrConfig
 
 __all__ = [
     "TASKS",
@@ -44,6 +47,10 @@ __all__ = [
 ]
 
 TASKS = ("circle", "regulation")
+
+#: A member farther than this (m) from the desired center ends an episode, at the
+#: paper's member counts; it grows with the room per member.
+ARENA_RADIUS = 20.0
 
 #: Virtual input per unit action on the circle task: (center accel m/s^2 on every axis,
 #: T rate 1/s, J second derivative m^2/s^2 at J_des = 30). Measured with
@@ -120,21 +127,6 @@ def _scale(values: tuple[float, float, float], dim: int, j_factor: float) -> np.
     return np.array([center] * dim + [temp, pot * j_factor])
 
 
-def _spread(radius: float, ratio: float, num_members: int, dim: int, min_distance: float) -> float:
-    """Initial placement radius: the paper's, grown to keep the density for larger M,
-    and at least large enough that the members fill under 30 % of the ball (so the
-    rejection sampling of ``initial_state`` finds room, e.g. in 1-D)."""
-    packing = 0.5 * min_distance * (num_members / 0.3) ** (1.0 / dim)
-    return max(radius * max(1.0, ratio) ** (1.0 / dim), packing)
-
-
-def _params(base: SwarmParams, num_members: int, dim: int) -> SwarmParams:
-    params = base.with_members(num_members)
-    if params.dim != dim:
-        params = dataclasses.replace(params, dim=dim)
-    return params
-
-
 def circle_task(config: Any = None, *, num_members: int | None = None, dim: int = 2) -> TaskSpec:
     """The ``wmr-circle`` task.
 
@@ -148,45 +140,46 @@ def circle_task(config: Any = None, *, num_members: int | None = None, dim: int 
         n >= 2; the circle lies in the first two axes.
     """
     config = WmrConfig() if config is None else config
-    m0 = config.num_members
-    m = m0 if num_members is None else num_members
+    m = config.num_members if num_members is None else num_members
     if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim < 2:
-        raise ValueError(
+        raise InvalidValueError(
             f"dim must be an integer >= 2 for task='circle' (a planar circle), got {dim!r}"
         )
     dim = int(dim)
-    params = _params(config.params, m, dim)
-    ratio = m / m0
-    t_des = config.temperature_target
-    j_des = config.potential_target * ratio
+    scale = MemberScale(config.num_members, m, dim)
+    if m != config.num_members:
+        config = config.with_members(m) if dim == 2 else config
     radius, rate = config.radius, config.angular_rate
     circle = Circle(radius, rate, dim=dim)
     direction = tuple(config.disturbance.direction) + (0.0,) * (dim - 2)
     disturbance = dataclasses.replace(config.disturbance, direction=direction[:dim])
-
     init: Callable[[np.random.Generator], tuple[np.ndarray, np.ndarray]]
-    if m == m0 and dim == 2:
+    if dim == 2:
+        params, gains, j_des = config.params, config.gains, config.potential_target
         init = config.initial_state  # exactly the wmr-circle run's draw
     else:
-        init = BallStart(m, dim, _spread(3.0, ratio, m, dim, 1.0), 1.0, circle)
-
+        params, gains = scale.params(config.params), scale.gains(config.gains)
+        j_des = config.potential_target * scale.potential
+        init = BallStart(m, dim, config.start_radius * scale.length, 1.0, circle)
+    j_factor = j_des / BASE_POTENTIAL
     angles = np.linspace(0.0, 2.0 * math.pi, 121)
     path = np.stack((radius * np.cos(angles), radius * np.sin(angles)), axis=1)
     length = math.sqrt(2.0 * j_des / float(params.potential_weights.sum()))
     return TaskSpec(
         name="circle",
         params=params,
-        gains=config.gains,
+        gains=gains,
         make_reference=CircleReference(circle),
         initial_state=init,
         disturbance=disturbance,
         bounds=config.bounds,
-        temperature_target=t_des,
+        temperature_target=config.temperature_target,
         potential_target=j_des,
-        action_scale=_scale(CIRCLE_ACTION_SCALE, dim, ratio),
+        action_scale=_scale(CIRCLE_ACTION_SCALE, dim, j_factor),
         phase_rate=rate,
         path=path,
         view_radius=radius + max(4.5, 1.5 * length),
+        arena_radius=ARENA_RADIUS * MemberScale(BASE_MEMBERS, m, dim).length,
     )
 
 
@@ -208,29 +201,29 @@ def regulation_task(
     m0 = config.num_members
     m = m0 if num_members is None else num_members
     if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim < 1:
-        raise ValueError(f"dim must be an integer >= 1, got {dim!r}")
+        raise InvalidValueError(f"dim must be an integer >= 1, got {dim!r}")
     dim = int(dim)
-    params = _params(config.params, m, dim)
-    ratio = m / m0
-    j_des = config.potential_target * ratio
-
-    spread = 3.0 if (m == m0 and dim == 2) else _spread(3.0, ratio, m, dim, 0.5)
+    scale = MemberScale(m0, m, dim)
+    params, gains = scale.params(config.params), scale.gains(config.gains)
+    j_des = config.potential_target * scale.potential
     # run_regulation's draw at M = 20: a 3 m ball, 0.5 m apart, N(0, 1) velocities
+    spread = max(3.0 * scale.length, required_radius(m, dim, 0.5))
     init = BallStart(m, dim, spread)
 
     length = math.sqrt(2.0 * j_des / float(params.potential_weights.sum()))
     return TaskSpec(
         name="regulation",
         params=params,
-        gains=config.gains,
+        gains=gains,
         make_reference=RegulationReference(dim),
         initial_state=init,
         disturbance=None,
         bounds=None,
         temperature_target=config.temperature_target,
         potential_target=j_des,
-        action_scale=_scale(REGULATION_ACTION_SCALE, dim, ratio),
+        action_scale=_scale(REGULATION_ACTION_SCALE, dim, scale.potential),
         phase_rate=1.0,
         path=None,
         view_radius=3.0 * length,
+        arena_radius=ARENA_RADIUS * MemberScale(m0, m, 2).length,
     )

@@ -16,6 +16,7 @@ follow (:data:`DEFAULT_SAFETY`, :class:`~swarm_env.core.safety.SafetyConfig`);
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -34,8 +35,16 @@ from swarm_env.core.simulation import (
 from swarm_env.core.sliding import SlidingController
 from swarm_env.errors import InvalidValueError
 from swarm_env.robots.two_loop import TwoLoop, TwoLoopConfig
+from swarm_env.scenarios.scaling import MemberScale
+from swarm_env.validation import positive_float, positive_int
 
-__all__ = ["DEFAULT_SAFETY", "WmrConfig", "build_two_loop", "safety_option"]
+__all__ = ["BASE_MEMBERS", "DEFAULT_SAFETY", "WmrConfig", "build_two_loop", "safety_option"]
+
+#: The paper's robot count, for which J_des = 30 m^2 and the start ball's 3 m radius are
+#: written; other counts pose the same task per member (:mod:`.scaling`).
+BASE_MEMBERS = 6
+BASE_POTENTIAL = 30.0
+BASE_START_RADIUS = 3.0
 
 #: The default safety constraints of ``wmr-circle``: pairs kept 0.6 m apart (the robots'
 #: 0.5 m collision distance plus 0.1 m for the tracking error of both robots), the
@@ -78,8 +87,11 @@ class WmrConfig:
     seed : int
         Seeds the initial member state (positions within 3 m of (5, 0), velocities
         (0, 5) + N(0, 1) m/s, i.e. on the reference at t = 0 plus spread).
-    temperature_target, potential_target : float
-        T_des and J_des.
+    temperature_target : float
+        T_des (per member, so the same at every M).
+    potential_target : float or None
+        J_des; None (the default) is the six-member task's 30 m^2 posed for
+        ``num_members`` (:class:`~swarm_env.scenarios.scaling.MemberScale`: 30 (M / 6)^2).
     radius, angular_rate : float
         The circle of xbar_des (5 m, 1 rad/s).
     disturbance : SinusoidalDisturbance
@@ -91,31 +103,74 @@ class WmrConfig:
     safety : SafetyConfig or None
         Barriers and acceleration limits of the allocation (default
         :data:`DEFAULT_SAFETY`); None for the paper's plain allocation (33).
-    params : SwarmParams
-    gains : ControllerGains
+    params : SwarmParams or None
+        None (the default): the six-member parameters posed for ``num_members``
+        (:meth:`MemberScale.params`). Parameters for another member count are posed
+        the same way; parameters for ``num_members`` are used as given.
+    gains : ControllerGains or None
+        None (the default): the six-member gains with the potential's gain and layer
+        scaled with J_des (:meth:`MemberScale.gains`).
+
+    Use :meth:`with_members` to change ``num_members`` of a config whose targets,
+    parameters and gains were defaults (``dataclasses.replace`` keeps the resolved
+    values of the old member count).
     """
 
     num_members: int = 6
     duration: float = 30.0
     seed: int = 0
     temperature_target: float = 1.0
-    potential_target: float = 30.0
+    potential_target: float | None = None
     radius: float = 5.0
     angular_rate: float = 1.0
     disturbance: SinusoidalDisturbance = field(default_factory=SinusoidalDisturbance)
     bounds: BoundSchedule = field(default_factory=lambda: BoundSchedule(25.0, 17.0, 5.0))
     loop: TwoLoopConfig = field(default_factory=TwoLoopConfig)
     safety: SafetyConfig | None = DEFAULT_SAFETY
-    params: SwarmParams = field(default_factory=SwarmParams)
-    gains: ControllerGains = field(default_factory=ControllerGains)
+    params: SwarmParams | None = None
+    gains: ControllerGains | None = None
 
     def __post_init__(self) -> None:
+        setf = object.__setattr__
+        setf(self, "num_members", positive_int("num_members", self.num_members, 2))
         if not (math.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"duration must be > 0 seconds, got {self.duration}")
-        if self.params.num_members != self.num_members:
-            object.__setattr__(self, "params", self.params.with_members(self.num_members))
-        if self.params.dim != 2:
-            raise ValueError(f"wmr-circle is planar: params.dim must be 2, got {self.params.dim}")
+            raise InvalidValueError(f"duration must be > 0 seconds, got {self.duration}")
+        base = SwarmParams() if self.params is None else self.params
+        if base.dim != 2:
+            raise InvalidValueError(f"wmr-circle is planar: params.dim must be 2, got {base.dim}")
+        if base.num_members != self.num_members:
+            base = MemberScale(base.num_members, self.num_members).params(base)
+        setf(self, "params", base)
+        scale = self.scale
+        if self.gains is None:
+            setf(self, "gains", scale.gains(ControllerGains()))
+        if self.potential_target is None:
+            setf(self, "potential_target", BASE_POTENTIAL * scale.potential)
+        setf(self, "potential_target", positive_float("potential_target", self.potential_target))
+
+    @property
+    def scale(self) -> MemberScale:
+        """The six-member task posed for ``num_members``."""
+        return MemberScale(BASE_MEMBERS, self.num_members)
+
+    def with_members(self, num_members: int) -> WmrConfig:
+        """This run at ``num_members`` members, the task posed per member (targets,
+        parameters and gains that were defaults are derived again)."""
+        scale = MemberScale(self.num_members, num_members)
+        default_gains = self.gains == self.scale.gains(ControllerGains())
+        return dataclasses.replace(
+            self,
+            num_members=num_members,
+            potential_target=self.potential_target * scale.potential,
+            params=scale.params(self.params),
+            gains=None if default_gains else scale.gains(self.gains),
+        )
+
+    @property
+    def start_radius(self) -> float:
+        """Radius (m) of the start ball: 3 m for six members, grown with the room per
+        member (:attr:`MemberScale.length`)."""
+        return BASE_START_RADIUS * self.scale.length
 
     @property
     def reference(self) -> Reference:
@@ -129,16 +184,18 @@ class WmrConfig:
     def initial_state(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Members around the reference's start point, moving with it, in the safe set.
 
-        Every pair starts 1 m apart or more and inside the safe set of the default
-        barrier (``b' + alpha b >= 0``, :data:`DEFAULT_SAFETY`; see
-        :func:`~swarm_env.core.simulation.initial_state`), whatever the allocation, so
+        Every pair starts 1 m apart or more, within :attr:`start_radius` of the start
+        point, and inside the safe set of the default barrier (``b' + alpha b >= 0``,
+        :data:`DEFAULT_SAFETY`; see
+        :func:`~swarm_env.core.placement.initial_state`), whatever the allocation, so
         the safe and the plain allocation start from the same states. A start outside it
         can have a pair closing faster than the robots' tyres can brake.
         """
         pos, vel, _ = self.reference.center(0.0)
         barrier = self.safety or DEFAULT_SAFETY
         return initial_state(
-            self.num_members, 2, rng, radius=3.0, min_distance=1.0, center=pos, velocity=vel,
+            self.num_members, 2, rng, radius=self.start_radius, min_distance=1.0, center=pos,
+            velocity=vel,
             barrier=(barrier.distance, barrier.first_rate),
         )  # fmt: skip
 
