@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import lapack
 
+from swarm_env.allocation.checks import dense
 from swarm_env.allocation.pinv import pinv_solve, svd_tall, within
 from swarm_env.allocation.result import PINV_RCOND
 
@@ -68,7 +69,7 @@ def working_set_solution(
     fixed_idx = np.flatnonzero(fixed)
     held = rows is not None and bool(rows.any())
     if held:
-        C = np.vstack([B, G[rows]])
+        C = np.vstack([B, dense(G[rows])])
         d = np.concatenate([nu, h[rows]])
     else:
         C, d = B, nu

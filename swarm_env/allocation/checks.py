@@ -7,6 +7,7 @@ message names the argument, what it got and what is allowed.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from swarm_env.allocation.result import METHODS
 from swarm_env.errors import InvalidValueError
@@ -105,6 +106,8 @@ def as_rows(G: object, h: object, k: int) -> tuple[np.ndarray, np.ndarray] | Non
         return None
     if G is None or h is None:
         raise InvalidValueError("inequality rows need both G and h (G u <= h), or neither")
+    if sp.issparse(G):
+        return _sparse_rows(G, h, k)
     try:
         g = np.asarray(G, dtype=float)
         hv = np.asarray(h, dtype=float)
@@ -127,6 +130,31 @@ def as_rows(G: object, h: object, k: int) -> tuple[np.ndarray, np.ndarray] | Non
     if not keep.all():
         g, hv = g[keep], hv[keep]
     return g, hv
+
+
+def _sparse_rows(G: object, h: object, k: int) -> tuple[sp.csr_matrix, np.ndarray] | None:
+    """:func:`as_rows` for a ``scipy.sparse`` ``G`` (kept sparse, as CSR)."""
+    g = sp.csr_matrix(G, dtype=float)
+    hv = np.asarray(h, dtype=float).reshape(-1)
+    if g.shape[1] != k or hv.shape != (g.shape[0],):
+        raise InvalidValueError(
+            f"G must have shape (r, k) = (r, {k}) and h shape (r,); got {g.shape} and {hv.shape}"
+        )
+    if not np.isfinite(g.data).all():
+        raise InvalidValueError("G must be finite (it contains NaN or inf)")
+    if np.isnan(hv).any() or (hv == -np.inf).any():
+        raise InvalidValueError("h must not contain NaN or -inf (use +inf for 'no limit')")
+    keep = np.isfinite(hv)
+    if not keep.any():
+        return None
+    if not keep.all():
+        g, hv = g[np.flatnonzero(keep)], hv[keep]
+    return g, hv
+
+
+def dense(G: object) -> np.ndarray:
+    """``G`` as a dense array (a ``scipy.sparse`` matrix is expanded)."""
+    return G.toarray() if sp.issparse(G) else G
 
 
 def check_method(method: str) -> None:

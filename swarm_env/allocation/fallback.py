@@ -13,11 +13,14 @@ rows in weighted least squares: "safety and the top-priority rows win".
 from __future__ import annotations
 
 import numpy as np
+import osqp
+import scipy.sparse as sp
 
 from swarm_env.allocation.active_set import active_set, block, ratio_test, worst_multiplier
 from swarm_env.allocation.lp import least_violation, min_residual_lp
+from swarm_env.allocation.osqp_problem import OSQP_INF, SOLVED
 
-__all__ = ["prioritised_solve", "wls_active_set"]
+__all__ = ["prioritised_solve", "relaxed_rows_solve", "wls_active_set"]
 
 
 def wls_active_set(
@@ -154,3 +157,52 @@ def prioritised_solve(
     none = np.zeros(B.shape[0], dtype=bool)
     u, _, it = _augmented(B, nu, w, v, none, lo, hi, G, h_eff, u_rows)
     return u, iters + it, t
+
+
+def relaxed_rows_solve(
+    B: np.ndarray,
+    nu: np.ndarray,
+    w: np.ndarray,
+    v: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    G: np.ndarray,
+    h: np.ndarray,
+) -> tuple[np.ndarray, int] | None:
+    """``min 1/2 [u' W u + s' V s]`` s.t. ``B u - s = nu``, box, ``G u <= h`` by OSQP.
+
+    The rows of ``B u = nu`` are soft (``s`` their residuals, weights ``v``), the box and
+    the rows hard: the relaxed allocation of :func:`prioritised_solve` in one sparse QP
+    of ``k + m`` variables, set up per call (the rows change every call). The objective
+    is divided by ``max(v)`` so that its weights are at most 1 (OSQP's equilibration
+    handles the rest) and the answer is polished (an exact solve on the active set).
+
+    Returns
+    -------
+    (u, iterations), or None when OSQP did not solve it (or it is primal infeasible: no
+    ``u`` in the box meets the rows).
+    """
+    m, k = B.shape
+    r = G.shape[0]
+    top = float(v.max())
+    P = sp.diags(np.concatenate([w, v]) / top, format="csc")
+    A = sp.vstack(
+        [
+            sp.hstack([sp.csr_matrix(B), -sp.identity(m)]),
+            sp.hstack([sp.identity(k), sp.csr_matrix((k, m))]),
+            sp.hstack([sp.csr_matrix(G), sp.csr_matrix((r, m))]),
+        ],
+        format="csc",
+    )
+    lower = np.concatenate([nu, np.maximum(lo, -OSQP_INF), np.full(r, -OSQP_INF)])
+    upper = np.concatenate([nu, np.minimum(hi, OSQP_INF), np.minimum(h, OSQP_INF)])
+    solver = osqp.OSQP()
+    solver.setup(
+        P, np.zeros(k + m), A, lower, upper, verbose=False, eps_abs=1e-7, eps_rel=1e-7,
+        polishing=True, polish_refine_iter=5, max_iter=4000,
+    )  # fmt: skip
+    res = solver.solve(raise_error=False)
+    x = np.asarray(res.x, dtype=float)
+    if res.info.status_val != SOLVED or not np.isfinite(x).all():
+        return None
+    return np.clip(x[:k], lo, hi), int(res.info.iter)

@@ -3,10 +3,19 @@
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from swarm_env.allocation.active_set import active_set, retarget, working_set_solution
-from swarm_env.allocation.checks import as_bounds, as_matrix, as_positive, as_rows, as_vector
-from swarm_env.allocation.fallback import prioritised_solve, wls_active_set
+from swarm_env.allocation.checks import (
+    as_bounds,
+    as_matrix,
+    as_positive,
+    as_rows,
+    as_vector,
+    dense,
+)
+from swarm_env.allocation.dual import dual_solve, relaxed_solve
+from swarm_env.allocation.fallback import prioritised_solve, relaxed_rows_solve, wls_active_set
 from swarm_env.allocation.lp import farkas_residual_bound, min_residual_lp
 from swarm_env.allocation.osqp_problem import PRIMAL_INFEASIBLE, SOLVED, OsqpProblem
 from swarm_env.allocation.pinv import pinv_solve, residual, tolerance, within
@@ -129,6 +138,8 @@ class QPAllocator:
         # Infeasible fallback: residual weights gamma * priorities^2, last answer.
         self._fb_v = self.gamma * self.priorities**2
         self._fb_u: np.ndarray | None = None
+        self._y: np.ndarray | None = None  # dual multipliers of B's rows (warm start)
+        self._fb_y: np.ndarray | None = None  # the same for the relaxed problem
 
     # ----------------------------------------------------------------- copies
     def __getstate__(self) -> dict:
@@ -226,6 +237,10 @@ class QPAllocator:
                 # Last call's infeasibility proof still holds: no need for the main QP.
                 return self._fallback(B, nu, lo, hi, u_p, tol, 0, None)
             self._ray = None
+        if not rank_deficient:
+            found = self._dual(B, nu, lo, hi, tol)
+            if found is not None:
+                return found
         return self._solve_bounded(B, nu, target, slack, lo, hi, u_p, tol)
 
     # ----------------------------------------------------------------- internals
@@ -267,6 +282,30 @@ class QPAllocator:
         G, h = (None, None) if rows is None else rows
         out = working_set_solution(B, nu, self.weights, lo, hi, at_lo, at_hi, tol, G, h, act)
         return None if out is None else (out[0], out[1], (at_lo, at_hi, act))
+
+    def _dual(self, B, nu, lo, hi, tol) -> AllocationResult | None:
+        """The box-bounded QP by its dual (:func:`~swarm_env.allocation.dual.dual_solve`,
+        warm-started from the last call's multipliers): the exact optimum of the active
+        set it identifies, the fallback when it proves that no ``u`` in the box meets
+        ``B u = nu``, or None when it did not settle (the OSQP path then decides)."""
+        m = self.num_outputs
+        exact_rows = np.full(m, np.inf)
+        sol = dual_solve(B, nu, m, self.weights, lo, hi, exact_rows, self._y, tol=0.5 * tol)
+        if sol.status == "converged":
+            self._y = sol.y.copy()
+            z = (B.T @ sol.y) / self.weights
+            exact = self._exact(B, nu, lo, hi, z <= lo, z >= hi, None, None, tol)
+            if exact is not None:
+                return self._optimal(*exact[:2], sol.iterations, "dual", exact[2], None)
+            # u = clip(W^-1 B'y) meets the KKT conditions by construction; B u = nu holds
+            # to the tolerance the dual method stopped at.
+            self._ws = None
+            r_u = residual(B, sol.u, nu)
+            return AllocationResult(sol.u, "optimal", r_u, sol.iterations, "dual", r_u <= tol)
+        if sol.status == "infeasible":
+            self._y = None
+            return self._fallback(B, nu, lo, hi, np.clip(sol.u, lo, hi), tol, sol.iterations, None)
+        return None
 
     def _problem(self, Bn: np.ndarray, slots: int) -> OsqpProblem:
         prob = self._problems.get(slots)
@@ -385,7 +424,7 @@ class QPAllocator:
         iters = 0
         box: dict[str, bool] = {}  # whether the box alone meets B u = nu: the same every round
         for _ in range(_MAX_ROUNDS):
-            sub = (G[use], h[use]) if use.any() else None
+            sub = (dense(G[use]), h[use]) if use.any() else None
             if fallback:
                 res = self._fallback(B, nu, lo, hi, u_p, tol, 0, sub, box_ok=False)
             elif sub is None:
@@ -467,26 +506,43 @@ class QPAllocator:
             return self._from_point(u, B, nu, iters, "active_set", lo, hi, None)
         return AllocationResult(u, "solver_inaccurate", r, iters, "active_set", r <= tol)
 
+    def _relaxed(self, B, nu, u, tol, iters, rows, box_ok) -> AllocationResult:
+        """The result of a relaxed answer: ``"overridden"`` when the box alone allowed
+        ``B u = nu`` (the rows overrode it), ``"infeasible"`` when the box did not."""
+        r = residual(B, u, nu)
+        viol, row_tol = 0.0, 0.0
+        if rows is not None:
+            viol = max(0.0, float(np.max(rows[0] @ u - rows[1])))
+            row_tol = 1e-9 * max(1.0, float(np.max(np.abs(rows[1]))))
+        status = "overridden" if (rows is not None and box_ok) else "infeasible"
+        ok = r <= tol and viol <= row_tol
+        if ok:  # the solvers disagree: do not claim a conflict
+            status = "solver_inaccurate"
+        return AllocationResult(u, status, r, iters, "wls", ok, viol, shortfall=B @ u - nu)
+
     def _fallback(
         self, B, nu, lo, hi, u_p, tol, iters, rows, *, box_ok: bool = False
     ) -> AllocationResult:
         """Step 5: no ``u`` meets ``B u = nu`` within the box (and rows)."""
         self._ws = None
-        if rows is not None:
-            G, h = rows
-            row_tol = 1e-9 * max(1.0, float(np.max(np.abs(h))))
-            out = prioritised_solve(
-                B, nu, self.weights, self._fb_v, self.priorities, lo, hi, G, h, tol, row_tol
+        if rows is None:
+            relaxed = relaxed_solve(
+                B, nu, self.weights, self._fb_v, self.priorities, lo, hi, tol, self._fb_y
             )
+            if relaxed is not None:
+                u, self._fb_y, it = relaxed
+                return self._relaxed(B, nu, np.clip(u, lo, hi), tol, iters + it, None, False)
+            self._fb_y = None
+        else:
+            G, h = rows
+            out = relaxed_rows_solve(B, nu, self.weights, self._fb_v, lo, hi, G, h)
+            if out is None:
+                row_tol = 1e-9 * max(1.0, float(np.max(np.abs(h))))
+                out = prioritised_solve(
+                    B, nu, self.weights, self._fb_v, self.priorities, lo, hi, G, h, tol, row_tol
+                )
             if out is not None:
-                u, it, _ = out
-                r = residual(B, u, nu)
-                viol = max(0.0, float(np.max(G @ u - h)))
-                status = "overridden" if box_ok else "infeasible"
-                ok = r <= tol and viol <= row_tol
-                if ok:  # the solvers disagree: do not claim a conflict
-                    status = "solver_inaccurate"
-                return AllocationResult(u, status, r, iters + it, "wls", ok, viol)
+                return self._relaxed(B, nu, out[0], tol, iters + out[1], rows, box_ok)
         # Warm start from the previous fallback answer: in a saturated stretch of a
         # rollout the active bounds barely change, so a few iterations suffice.
         u0 = u_p if self._fb_u is None else self._fb_u
@@ -505,7 +561,8 @@ class QPAllocator:
         # Infeasibility was established before getting here, so r <= tol should not
         # happen; if it does, do not claim infeasibility.
         status = "infeasible" if r > tol else "solver_inaccurate"
-        return AllocationResult(u, status, r, iters, method, r <= tol and viol == 0.0, viol)
+        ok = r <= tol and viol == 0.0
+        return AllocationResult(u, status, r, iters, method, ok, viol, shortfall=B @ u - nu)
 
 
 def _normalised_rows(rows: tuple[np.ndarray, np.ndarray] | None):
@@ -514,6 +571,15 @@ def _normalised_rows(rows: tuple[np.ndarray, np.ndarray] | None):
     if rows is None:
         return None
     G, h = rows
+    if sp.issparse(G):
+        norms = np.sqrt(np.asarray(G.multiply(G).sum(axis=1)).ravel())
+        keep = norms > 1e-12 * max(1.0, float(norms.max()))
+        keep |= h < 0  # a zero row that cannot hold must be seen
+        if not keep.any():
+            return None
+        norms = np.where(keep & (norms > 0), norms, 1.0)
+        idx = np.flatnonzero(keep)
+        return sp.diags(1.0 / norms[idx]) @ G[idx], h[idx] / norms[idx]
     norms = np.sqrt((G * G).sum(axis=1))
     if norms.min() > 1e-12 * max(1.0, norms.max()):
         return G / norms[:, None], h / norms

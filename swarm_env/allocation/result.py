@@ -65,7 +65,11 @@ class AllocationResult:
     inequality_violation : float
         ``max(G u - h, 0)`` over the inequality rows (0 without rows).  Positive only
         when no ``u`` within the bounds satisfies every row; the rows are then relaxed
-        by the least uniform amount that makes them satisfiable, and this is it.
+        by the least amount the box allows, and this is it.
+    shortfall : numpy.ndarray, shape (m,), or None
+        ``B u - nu`` row by row where ``B u = nu`` was relaxed (statuses
+        ``"infeasible"`` and ``"overridden"``): which of the center, temperature and
+        potential rows gave way, and by how much. None where it holds.
     """
 
     u: np.ndarray
@@ -75,6 +79,7 @@ class AllocationResult:
     method: str
     feasible: bool
     inequality_violation: float = 0.0
+    shortfall: np.ndarray | None = None
 
 
 def default_priorities(num_outputs: int) -> np.ndarray:
@@ -109,4 +114,5 @@ def replace_status(result: AllocationResult, status: str) -> AllocationResult:
         result.method,
         result.feasible,
         result.inequality_violation,
+        result.shortfall,
     )
