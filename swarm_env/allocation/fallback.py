@@ -20,6 +20,12 @@ from swarm_env.allocation.active_set import active_set, block, ratio_test, worst
 from swarm_env.allocation.lp import least_violation, min_residual_lp
 from swarm_env.allocation.osqp_problem import OSQP_INF, SOLVED
 
+_ACCEPTED = (
+    SOLVED,
+    osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
+    osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
+)
+
 __all__ = ["prioritised_solve", "relaxed_rows_solve", "wls_active_set"]
 
 
@@ -179,8 +185,9 @@ def relaxed_rows_solve(
 
     Returns
     -------
-    (u, iterations), or None when OSQP did not solve it (or it is primal infeasible: no
-    ``u`` in the box meets the rows).
+    (u, iterations), or None when OSQP found no finite answer (or it is primal
+    infeasible: no ``u`` in the box meets the rows). An inaccurate or iteration-capped
+    answer is returned: the caller measures its residual and row violation.
     """
     m, k = B.shape
     r = G.shape[0]
@@ -203,6 +210,6 @@ def relaxed_rows_solve(
     )  # fmt: skip
     res = solver.solve(raise_error=False)
     x = np.asarray(res.x, dtype=float)
-    if res.info.status_val != SOLVED or not np.isfinite(x).all():
+    if res.info.status_val not in _ACCEPTED or not np.isfinite(x).all():
         return None
     return np.clip(x[:k], lo, hi), int(res.info.iter)

@@ -231,6 +231,25 @@ class QPAllocator:
             if found is not None:
                 return self._optimal(*found[:2], 0, "working_set", found[2], rows)
         if rows is not None:
+            if not rank_deficient:
+                # The box alone first (the dual, fast): infeasible there is infeasible with
+                # the rows; its optimum, if it meets every row, is the optimum with them.
+                sol = self._box_dual(B, nu, lo, hi, tol)
+                if sol.status == "infeasible":
+                    u0 = np.clip(sol.u, lo, hi)
+                    return self._generate(
+                        B, nu, nu, lo, hi, u0, tol, rows, rows[0] @ u0 > rows[1], fallback=True
+                    )
+                if sol.status == "converged":
+                    violated = rows[0] @ sol.u > rows[1] + 1e-9 * max(
+                        1.0, float(np.max(np.abs(rows[1])))
+                    )
+                    if not violated.any():
+                        found = self._dual_answer(B, nu, lo, hi, sol, tol)
+                        return replace_violation(found, rows)
+                    return self._generate(
+                        B, nu, target, lo, hi, u_p, tol, rows, violated, box_ok=True
+                    )
             return self._generate(B, nu, target, lo, hi, u_p, tol, rows, violated)
         if self._ray is not None:
             if farkas_residual_bound(B, target, lo, hi, self._ray) - slack > tol:
@@ -283,27 +302,35 @@ class QPAllocator:
         out = working_set_solution(B, nu, self.weights, lo, hi, at_lo, at_hi, tol, G, h, act)
         return None if out is None else (out[0], out[1], (at_lo, at_hi, act))
 
-    def _dual(self, B, nu, lo, hi, tol) -> AllocationResult | None:
-        """The box-bounded QP by its dual (:func:`~swarm_env.allocation.dual.dual_solve`,
-        warm-started from the last call's multipliers): the exact optimum of the active
-        set it identifies, the fallback when it proves that no ``u`` in the box meets
-        ``B u = nu``, or None when it did not settle (the OSQP path then decides)."""
+    def _box_dual(self, B, nu, lo, hi, tol):
+        """:func:`~swarm_env.allocation.dual.dual_solve` of the box-bounded QP, warm-started
+        from the last call's multipliers (kept for the next call when it converged)."""
         m = self.num_outputs
         exact_rows = np.full(m, np.inf)
         sol = dual_solve(B, nu, m, self.weights, lo, hi, exact_rows, self._y, tol=0.5 * tol)
+        self._y = sol.y.copy() if sol.status == "converged" else None
+        return sol
+
+    def _dual_answer(self, B, nu, lo, hi, sol, tol) -> AllocationResult:
+        """The optimum from a converged dual: the exact solution of the active set it
+        identifies when that passes the KKT check, else ``u(y)`` itself (which meets the
+        KKT conditions by construction, and ``B u = nu`` to the dual's tolerance)."""
+        z = (B.T @ sol.y) / self.weights
+        exact = self._exact(B, nu, lo, hi, z <= lo, z >= hi, None, None, tol)
+        if exact is not None:
+            return self._optimal(*exact[:2], sol.iterations, "dual", exact[2], None)
+        self._ws = None
+        r_u = residual(B, sol.u, nu)
+        return AllocationResult(sol.u, "optimal", r_u, sol.iterations, "dual", r_u <= tol)
+
+    def _dual(self, B, nu, lo, hi, tol) -> AllocationResult | None:
+        """The box-bounded QP by its dual: the optimum, the fallback when the dual proves
+        that no ``u`` in the box meets ``B u = nu``, or None when it did not settle (the
+        OSQP path then decides)."""
+        sol = self._box_dual(B, nu, lo, hi, tol)
         if sol.status == "converged":
-            self._y = sol.y.copy()
-            z = (B.T @ sol.y) / self.weights
-            exact = self._exact(B, nu, lo, hi, z <= lo, z >= hi, None, None, tol)
-            if exact is not None:
-                return self._optimal(*exact[:2], sol.iterations, "dual", exact[2], None)
-            # u = clip(W^-1 B'y) meets the KKT conditions by construction; B u = nu holds
-            # to the tolerance the dual method stopped at.
-            self._ws = None
-            r_u = residual(B, sol.u, nu)
-            return AllocationResult(sol.u, "optimal", r_u, sol.iterations, "dual", r_u <= tol)
+            return self._dual_answer(B, nu, lo, hi, sol, tol)
         if sol.status == "infeasible":
-            self._y = None
             return self._fallback(B, nu, lo, hi, np.clip(sol.u, lo, hi), tol, sol.iterations, None)
         return None
 
@@ -409,7 +436,19 @@ class QPAllocator:
         return self._exact(B, nu, lo, hi, at_lo, at_hi, rows, act, tol)
 
     def _generate(
-        self, B, nu, target, lo, hi, u_p, tol, rows, start, *, fallback: bool = False
+        self,
+        B,
+        nu,
+        target,
+        lo,
+        hi,
+        u_p,
+        tol,
+        rows,
+        start,
+        *,
+        fallback: bool = False,
+        box_ok: bool | None = None,
     ) -> AllocationResult:
         """Rows by constraint generation: solve with the rows known to matter, add the
         ones the answer violates, repeat.
@@ -422,7 +461,8 @@ class QPAllocator:
         row_tol = 1e-9 * max(1.0, float(np.max(np.abs(h))))
         use = start.copy()
         iters = 0
-        box: dict[str, bool] = {}  # whether the box alone meets B u = nu: the same every round
+        # whether the box alone meets B u = nu: the same every round
+        box: dict[str, bool] = {} if box_ok is None else {"ok": box_ok}
         for _ in range(_MAX_ROUNDS):
             sub = (dense(G[use]), h[use]) if use.any() else None
             if fallback:
@@ -563,6 +603,15 @@ class QPAllocator:
         status = "infeasible" if r > tol else "solver_inaccurate"
         ok = r <= tol and viol == 0.0
         return AllocationResult(u, status, r, iters, method, ok, viol, shortfall=B @ u - nu)
+
+
+def replace_violation(result: AllocationResult, rows) -> AllocationResult:
+    """``result`` with its ``inequality_violation`` measured on ``rows``."""
+    viol = max(0.0, float(np.max(rows[0] @ result.u - rows[1])))
+    return AllocationResult(
+        result.u, result.status, result.residual, result.iterations, result.method,
+        result.feasible, viol, result.shortfall,
+    )  # fmt: skip
 
 
 def _normalised_rows(rows: tuple[np.ndarray, np.ndarray] | None):
