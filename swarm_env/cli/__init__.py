@@ -124,6 +124,8 @@ def _cmd_seeds(args: argparse.Namespace) -> int:
         settings["duration"] = args.duration
     if args.allocation != "safe":
         settings["allocation"] = args.allocation
+    if args.members is not None:
+        settings["members"] = args.members
     sweep = run_seeds(
         args.scenario,
         parse_seeds(args.seeds),
@@ -236,6 +238,10 @@ def build_parser() -> argparse.ArgumentParser:
     seeds.add_argument("--ray", action="store_true", help="run on Ray instead of processes")
     seeds.add_argument("--address", default=None, help="Ray cluster address (with --ray)")
     seeds.add_argument("--quiet", action="store_true", help="no progress bar")
+    seeds.add_argument(
+        "--members", type=_members, default=None,
+        help="robots (default 6); the task is posed per member, as for run",
+    )  # fmt: skip
     _add_loop_options(seeds)
     seeds.set_defaults(func=_cmd_seeds)
 

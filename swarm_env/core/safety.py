@@ -40,8 +40,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
-from swarm_env.core.neighbours import all_pairs, close_pairs
+from swarm_env.core.neighbours import ALL_PAIRS_BELOW, all_pairs, close_pairs
 from swarm_env.validation import positive_float
 
 __all__ = [
@@ -222,11 +223,31 @@ def barrier_rows(
     Returns
     -------
     (G, h, pairs) or None
-        ``G`` (r, M n), ``h`` (r,) in m/s^2 and ``pairs`` (r, 2) member indices; None
+        ``G`` (r, M n) sparse (CSR, 2 n nonzeros a row), ``h`` (r,) in m/s^2 and
+        ``pairs`` (r, 2) member indices; None
         when no pair can be brought to violate its barrier.
     """
     m, n = x.shape
-    i, j = all_pairs(m)
+    a1, a2 = config.first_rate, config.rate
+    bound = float(np.max(np.maximum(np.abs(lo), np.abs(hi))))
+    # Neighbour search: with s the largest speed and e the largest free acceleration
+    # about the swarm's means, |dv| <= 2 s and |da| <= 2 e for every pair, so a row
+    # ``rhs >= (a1 a2 (r^2 - D^2) / 2) / r - |da| - (a1 + a2) |dv|`` can exceed its largest
+    # value over the box, ``reach <= 2 g_max sqrt(n) max|bound|``, only within ``r*``:
+    # the pairs farther apart cannot bind and are never formed.
+    if np.isfinite(bound) and m >= ALL_PAIRS_BELOW:
+        dv = v - v.mean(axis=0)
+        da = a_free - a_free.mean(axis=0)
+        speed = 2.0 * float(np.sqrt(np.einsum("ij,ij->i", dv, dv).max()))
+        accel = 2.0 * float(np.sqrt(np.einsum("ij,ij->i", da, da).max()))
+        c = 2.0 * float(gain.max()) * math.sqrt(n) * bound + accel + (a1 + a2) * speed
+        k2 = a1 * a2
+        cut = (c + math.sqrt(c * c + (k2 * config.distance) ** 2)) / k2
+        i, j = close_pairs(x, cut * (1.0 + 1e-9))
+    else:
+        i, j = all_pairs(m)
+    if i.size == 0:
+        return None
     state = np.concatenate([x, v, a_free], axis=1)
     diff = (state[i] - state[j]).reshape(-1, 3, n)  # (pairs, [dx, dv, da], n)
     dx = diff[:, 0]
@@ -234,7 +255,6 @@ def barrier_rows(
     dvdv = np.einsum("pk,pk->p", diff[:, 1], diff[:, 1])
     r2 = dots[:, 0]
     r = np.sqrt(r2)
-    a1, a2 = config.first_rate, config.rate
     rhs = dvdv + dots[:, 2] + (a1 + a2) * dots[:, 1]
     rhs += 0.5 * a1 * a2 * (r2 - config.distance**2)
     rhs /= r
@@ -243,20 +263,22 @@ def barrier_rows(
     # largest value over the box is at most (g_i + g_j) |n|_1 max|bound| (the exact value,
     # sum_k max(c_k lo_k, c_k hi_k), needs more work for little gain): rows below that
     # are dropped, a few that could not bind are kept (harmless).
-    reach_max = float(np.max(np.maximum(np.abs(lo), np.abs(hi))))
-    if np.isfinite(reach_max):
-        reach = (gain[i] + gain[j]) * np.abs(nrm).sum(axis=1) * reach_max
+    if np.isfinite(bound):
+        reach = (gain[i] + gain[j]) * np.abs(nrm).sum(axis=1) * bound
         keep = np.flatnonzero(reach > rhs)
     else:  # an unbounded force can violate any row
         keep = np.arange(i.size)
     if keep.size == 0:
         return None
     ik, jk = i[keep], j[keep]
-    G = np.zeros((keep.size, m, n))
-    rows = np.arange(keep.size)
-    G[rows, ik] = -gain[ik][:, None] * nrm[keep]
-    G[rows, jk] = gain[jk][:, None] * nrm[keep]
-    return G.reshape(keep.size, m * n), rhs[keep], np.stack([ik, jk], axis=1)
+    nk = nrm[keep]
+    # Sparse rows: each touches the 2 n forces of its two members.
+    cols = np.concatenate([ik[:, None] * n + np.arange(n), jk[:, None] * n + np.arange(n)], axis=1)
+    vals = np.concatenate([-gain[ik][:, None] * nk, gain[jk][:, None] * nk], axis=1)
+    G = sp.csr_matrix(
+        (vals.ravel(), cols.ravel(), np.arange(keep.size + 1) * 2 * n), shape=(keep.size, m * n)
+    )
+    return G, rhs[keep], np.stack([ik, jk], axis=1)
 
 
 def traction_rows(
@@ -277,7 +299,7 @@ def traction_rows(
 
     Returns
     -------
-    (G, h) with ``G`` (4 M', M n), or None when no member moves faster than 0.3 m/s.
+    (G, h) with ``G`` (4 M', M n) sparse (CSR), or None when no member moves faster than 0.3 m/s.
     """
     m, n = v.shape
     if config.forward is None or n != 2:
@@ -294,7 +316,10 @@ def traction_rows(
     dirs = signs[:, 0, None, None] * t[None] + signs[:, 1, None, None] * c * nrm[None]
     dirs = dirs.reshape(-1, 2)  # (4 M', 2), member-minor
     members = np.tile(moving, 4)
-    G = np.zeros((members.size, m, n))
-    G[np.arange(members.size), members] = gain[members][:, None] * dirs
+    cols = members[:, None] * n + np.arange(n)
+    G = sp.csr_matrix(
+        ((gain[members][:, None] * dirs).ravel(), cols.ravel(), np.arange(members.size + 1) * n),
+        shape=(members.size, m * n),
+    )
     h = config.forward - np.einsum("pk,pk->p", dirs, a_free[members])
-    return G.reshape(members.size, m * n), h
+    return G, h

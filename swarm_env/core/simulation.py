@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 
 from swarm_env.allocation import AllocationResult, QPAllocator, allocate
 from swarm_env.core.model import SwarmEvaluation, SwarmModel
@@ -42,6 +43,8 @@ __all__ = [
 ]
 
 INTEGRATORS = ("rk4", "euler")
+#: Below this many forces the safety rows go to the allocation as a dense array.
+DENSE_ROWS_BELOW = 128
 ALLOCATION_METHODS = ("pinv", "qp")
 
 
@@ -246,7 +249,9 @@ class SwarmSimulation:
         blocks = [b[:2] for b in (found, traction) if b is not None]
         if not blocks:
             return self._qp.solve(ev.effectiveness, nu, lo, hi), 0
-        G = np.vstack([b[0] for b in blocks])
+        G = sp.vstack([b[0] for b in blocks], format="csr")
+        if k <= DENSE_ROWS_BELOW:
+            G = G.toarray()  # small swarms: dense rows cost less than sparse bookkeeping
         h = np.concatenate([b[1] for b in blocks])
         return self._qp.solve(ev.effectiveness, nu, lo, hi, G=G, h=h), pairs
 

@@ -24,7 +24,6 @@ from swarm_env.core.sliding import ControlOutput, SlidingController
 __all__ = ["ActionController", "CachingReference", "CachingSwarmModel"]
 
 
-
 class CachingSwarmModel(SwarmModel):
     """A :class:`SwarmModel` whose :meth:`evaluate` reuses its last result for the same state.
 

@@ -40,7 +40,6 @@ from swarm_env.validation import check_options, choice, positive_float
 __all__ = ["SwarmEnvBase"]
 
 
-
 class SwarmEnvBase(gym.Env):
     """Common part of the swarm environments (see the subclasses for the spec).
 

@@ -114,8 +114,9 @@ def plot_paths(
     ax.plot(center_ref[:, 0], center_ref[:, 1], "k--", lw=1.5, label="desired center")
     for i in range(robot_xy.shape[1]):
         ax.plot(member_xy[:, i, 0], member_xy[:, i, 1], color=colors(i % 10), lw=2.5, alpha=0.35)
-        ax.plot(robot_xy[:, i, 0], robot_xy[:, i, 1], color=colors(i % 10), lw=0.9,
-                label=f"robot {i}")
+        ax.plot(
+            robot_xy[:, i, 0], robot_xy[:, i, 1], color=colors(i % 10), lw=0.9, label=f"robot {i}"
+        )
     ax.plot([], [], color="gray", lw=2.5, alpha=0.35, label="swarm-model member")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")

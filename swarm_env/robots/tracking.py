@@ -333,5 +333,3 @@ def integrate_unicycle(pose: ArrayLike, v: ArrayLike, omega: ArrayLike, dt: floa
     out[:, 1] = q[:, 1] + chord * np.sin(mid)
     out[:, 2] = np.mod(q[:, 2] + ww * step + np.pi, 2.0 * np.pi) - np.pi
     return out
-
-

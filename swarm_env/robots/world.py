@@ -547,4 +547,3 @@ class RobotWorld:
         if self._client is None:
             raise RuntimeError("RobotWorld is closed")
         return self._client
-

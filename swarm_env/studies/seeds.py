@@ -64,7 +64,8 @@ METRICS: dict[str, bool] = {
 
 #: Settings a sweep may override, and their checks (see ``energetic-swarm seeds -h``).
 SETTINGS = (
-    "duration", "window", "kp", "kd", "tracker_hz", "allocation", "approach_rate", "forward"
+    "duration", "window", "kp", "kd", "tracker_hz", "allocation", "approach_rate", "forward",
+    "members",
 )  # fmt: skip
 ALLOCATIONS = ("safe", "plain")
 
@@ -102,7 +103,7 @@ def _wmr_config(params: dict[str, Any]):
     from swarm_env.scenarios.wmr_circle import WmrConfig
 
     loop = {k: params[k] for k in ("window", "kp", "kd", "tracker_hz") if k in params}
-    base = WmrConfig(seed=int(params["seed"]))
+    base = WmrConfig(seed=int(params["seed"]), num_members=int(params.get("members", 6)))
     kwargs: dict[str, Any] = {"loop": replace(TwoLoopConfig(), **loop)}
     if "duration" in params:
         kwargs["duration"] = float(params["duration"])
