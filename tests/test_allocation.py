@@ -334,7 +334,7 @@ def test_iteration_limit_falls_back_to_exact_solution() -> None:
     k = B.shape[1]
     t = min_feasible_bound(B, nu)
     b = 1.2 * t
-    res = QPAllocator(*B.shape, max_iter=1).solve(B, nu, -b, b)
+    res = QPAllocator(*B.shape, max_iter=1, dual=False).solve(B, nu, -b, b)
     assert res.status == "optimal" and res.method == "active_set"
     _assert_qp_kkt(B, nu, res.u, np.full(k, -b), np.full(k, b), np.ones(k))
     ref = QPAllocator(*B.shape).solve(B, nu, -b, b)
@@ -351,7 +351,7 @@ def test_non_finite_osqp_output_is_guarded(monkeypatch: pytest.MonkeyPatch) -> N
         return 1, 7, True, np.full(k, np.nan)
 
     monkeypatch.setattr(alloc_mod.OsqpProblem, "solve", broken)
-    res = QPAllocator(*B.shape).solve(B, nu, -b, b)
+    res = QPAllocator(*B.shape, dual=False).solve(B, nu, -b, b)
     assert np.isfinite(res.u).all() and res.status == "optimal"
     assert np.allclose(res.u, good.u, atol=1e-6)
 
@@ -361,7 +361,7 @@ def test_public_osqp_api_path_gives_same_answers() -> None:
     # (other osqp versions) must behave the same.
     B, nu = _problem(12, M=9)
     t = min_feasible_bound(B, nu)
-    fast, public = QPAllocator(*B.shape), QPAllocator(*B.shape)
+    fast, public = QPAllocator(*B.shape, dual=False), QPAllocator(*B.shape, dual=False)
     public.solve(B, nu, -1.3 * t, 1.3 * t)
     assert public._main is not None
     public._main.raw = None

@@ -378,9 +378,7 @@ def test_expert_on_vector_envs_and_sb3_evaluate_policy():
         alone.append(total)
         env.close()
     for mode in ("sync", "async", "vector_entry_point"):
-        vec = gymnasium.make_vec(
-            f"swarm_env:{POINT}", num_envs=2, vectorization_mode=mode, **kw
-        )
+        vec = gymnasium.make_vec(f"swarm_env:{POINT}", num_envs=2, vectorization_mode=mode, **kw)
         expert = ExpertPolicy(vec)
         obs, _ = vec.reset(seed=5)
         total = np.zeros(2)

@@ -196,9 +196,7 @@ def test_every_layer_uses_the_shared_argument_checks():
         for n in MODULES
         if _layer(n) not in (0, LAYERS["swarm_env"]) and MODULES[n].stat().st_size > 0
     }
-    missing = sorted(
-        name for name, rank in LAYERS.items() if rank in layers_with_code - set(users)
-    )
+    missing = sorted(name for name, rank in LAYERS.items() if rank in layers_with_code - set(users))
     assert not missing, f"layers without swarm_env.validation: {missing}"
 
 

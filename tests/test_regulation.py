@@ -83,8 +83,19 @@ def test_failed_run_keeps_what_it_finished(tmp_path, monkeypatch):
 
 
 def test_cli_run_regulation(tmp_path, capsys):
-    code = main(["run", "regulation", "--out", str(tmp_path), "--duration", "1", "--members", "8",
-                 "--quiet"])
+    code = main(
+        [
+            "run",
+            "regulation",
+            "--out",
+            str(tmp_path),
+            "--duration",
+            "1",
+            "--members",
+            "8",
+            "--quiet",
+        ]
+    )
     assert code == 0
     data = json.loads((tmp_path / "metrics.json").read_text())
     assert data["steps"] == 100 and data["config"]["num_members"] == 8

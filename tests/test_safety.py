@@ -36,6 +36,7 @@ def test_barrier_row_is_the_second_order_condition(seed):
     cfg = SafetyConfig(distance=0.7, rate=2.5, approach_rate=6.0)
     k = x.size
     G, h, pairs = barrier_rows(x, v, a_free, gain, cfg, np.full(k, -np.inf), np.full(k, np.inf))
+    G = G.toarray()  # sparse CSR rows
     assert G.shape == (15, k) and pairs.shape == (15, 2)
     u = np.random.default_rng(seed + 9).normal(size=k)
     a = a_free + gain[:, None] * u.reshape(x.shape)
@@ -69,6 +70,7 @@ def test_dropped_rows_cannot_be_violated_within_the_box():
         full, h_all, pairs_all = barrier_rows(
             x, v, a_free, gain, cfg, np.full(k, -np.inf), np.full(k, np.inf)
         )
+        full = full.toarray()
         kept_pairs = set() if kept is None else {tuple(p) for p in kept[2]}
         for row, pair in enumerate(map(tuple, pairs_all)):
             # the largest value of the row's left side over the box, by an LP
@@ -154,6 +156,7 @@ def test_traction_rows_bound_forward_and_braking_acceleration_less_while_turning
     gain = rng.uniform(0.5, 2.0, 5)
     cfg = SafetyConfig(forward=5.0, turn_coupling=0.7)
     G, h = traction_rows(v, a_free, gain, cfg)
+    G = G.toarray()
     assert G.shape == (16, 10)  # four rows for each of the four moving members
     t = v / np.linalg.norm(v, axis=1)[:, None]
     n = np.stack([-t[:, 1], t[:, 0]], axis=1)
@@ -173,8 +176,7 @@ def test_barrier_margin_is_b_dot_plus_alpha_b(seed):
     # psi = b' + alpha b of every pair, with b' by central differences along x + v t
     x, v, _, _ = _state(seed)
     distance, rate = 0.7, 8.0
-    psi = barrier_margin(x, v, distance, rate)
-    i, j = np.triu_indices(x.shape[0], 1)
+    psi, i, j = barrier_margin(x, v, distance, rate)
     eps = 1e-6
 
     def b(t):
@@ -191,14 +193,15 @@ def test_initial_states_drawn_in_the_barriers_safe_set():
     for seed in range(40):
         plain = initial_state(6, 2, np.random.default_rng(seed), **kwargs)
         x, v = initial_state(6, 2, np.random.default_rng(seed), barrier=(0.6, 3.0), **kwargs)
-        assert barrier_margin(x, v, 0.6, 3.0).min() >= 0.0
-        if barrier_margin(*plain, 0.6, 3.0).min() >= 0.0:  # a first draw that passes is kept
+        assert barrier_margin(x, v, 0.6, 3.0)[0].min() >= 0.0
+        psi_plain = barrier_margin(*plain, 0.6, 3.0)[0]
+        if psi_plain.size == 0 or psi_plain.min() >= 0.0:  # a first draw that passes is kept
             assert np.array_equal(x, plain[0]) and np.array_equal(v, plain[1])
         else:
             redrawn += 1
     assert 0 < redrawn < 40  # the condition binds on some draws, not all
-    # members at rest relative to each other inside a 6 m ball: no pair is 7 m apart
-    with pytest.raises(InvalidValueError, match="safe set"):
+    # a barrier wider than the placement's spacing: every start would be outside its set
+    with pytest.raises(InvalidValueError, match="must be below min_distance"):
         initial_state(6, 2, np.random.default_rng(0), barrier=(7.0, 3.0), radius=3.0, speed=0.0)
     with pytest.raises(InvalidValueError, match="barrier D"):
         initial_state(6, 2, np.random.default_rng(0), barrier=(-1.0, 3.0), **kwargs)
@@ -211,4 +214,74 @@ def test_wmr_circle_starts_are_in_the_default_barriers_safe_set():
     for seed in (0, 1050, 2):
         for safety in (DEFAULT_SAFETY, None):  # the plain allocation starts the same
             x, v = WmrConfig(seed=seed, safety=safety).initial_state(np.random.default_rng(seed))
-            assert barrier_margin(x, v, cfg.distance, cfg.approach_rate).min() >= 0.0
+            psi = barrier_margin(x, v, cfg.distance, cfg.approach_rate)[0]
+            assert psi.size == 0 or psi.min() >= 0.0
+
+
+def test_barrier_margin_neighbour_search_finds_every_negative_pair():
+    # all pairs by brute force against the k-d tree's pairs within the reach r*
+    rng = np.random.default_rng(3)
+    m = 400
+    x = rng.uniform(-15.0, 15.0, (m, 2))
+    v = rng.normal(scale=1.5, size=(m, 2))
+    psi, i, j = barrier_margin(x, v, 0.6, 8.0)
+    ii, jj = np.triu_indices(m, 1)
+    dx, dv = x[ii] - x[jj], v[ii] - v[jj]
+    full = 2 * np.einsum("pk,pk->p", dx, dv) + 8.0 * (np.einsum("pk,pk->p", dx, dx) - 0.36)
+    assert i.size < ii.size // 4  # the search prunes most pairs
+    neg = set(zip(ii[full < 0].tolist(), jj[full < 0].tolist(), strict=True))
+    assert neg and neg <= set(zip(i.tolist(), j.tolist(), strict=True))
+    lookup = dict(zip(zip(ii.tolist(), jj.tolist(), strict=True), full, strict=True))
+    np.testing.assert_allclose(
+        psi, [lookup[p] for p in zip(i.tolist(), j.tolist(), strict=True)], rtol=1e-12
+    )
+
+
+@pytest.mark.parametrize("m", [45, 120])
+def test_barrier_rows_neighbour_search_equals_all_pairs(m, monkeypatch):
+    import swarm_env.core.safety as safety
+
+    rng = np.random.default_rng(m)
+    x = rng.uniform(-0.6, 0.6, (m, 2)) * np.sqrt(m)
+    v = rng.normal(scale=1.0, size=(m, 2))
+    a_free = rng.normal(scale=1.0, size=(m, 2))
+    gain = np.ones(m)
+    lo, hi = np.full(2 * m, -17.0), np.full(2 * m, 17.0)
+    cfg = SafetyConfig(distance=0.6, rate=3.0, approach_rate=8.0)
+    G, h, pairs = barrier_rows(x, v, a_free, gain, cfg, lo, hi)
+    monkeypatch.setattr(safety, "ALL_PAIRS_BELOW", 10**9)  # every pair, no search
+    G_all, h_all, pairs_all = barrier_rows(x, v, a_free, gain, cfg, lo, hi)
+    assert pairs.shape[0] < m * (m - 1) // 2
+    np.testing.assert_array_equal(pairs, pairs_all)
+    np.testing.assert_allclose(h, h_all, rtol=1e-12)
+    np.testing.assert_allclose(G.toarray(), G_all.toarray(), rtol=1e-12)
+    assert G.nnz == 4 * pairs.shape[0]  # two members x two axes a row
+
+
+@pytest.mark.parametrize("m", [2, 6, 20, 100, 300, 1000])
+def test_placement_succeeds_at_every_member_count(m):
+    from scipy.spatial import cKDTree
+
+    from swarm_env.scenarios.scaling import MemberScale
+
+    radius = 3.0 * MemberScale(6, m).length
+    x, v = initial_state(
+        m, 2, np.random.default_rng(m), radius=radius, min_distance=1.0,
+        center=np.array([5.0, 0.0]), velocity=np.array([0.0, 5.0]), barrier=(0.6, 8.0),
+    )  # fmt: skip
+    assert x.shape == v.shape == (m, 2)
+    assert np.linalg.norm(x - [5.0, 0.0], axis=1).max() <= radius + 1e-12
+    assert cKDTree(x).query(x, k=2)[0][:, 1].min() >= 1.0 - 1e-12
+    psi = barrier_margin(x, v, 0.6, 8.0)[0]
+    assert psi.size == 0 or psi.min() >= 0.0
+    assert np.isfinite(v).all()
+
+
+def test_placement_refuses_a_ball_too_small_and_names_the_radius():
+    from swarm_env.core.placement import required_radius
+
+    need = required_radius(40, 2, 1.0)
+    with pytest.raises(InvalidValueError, match=f"radius of at least {need:.3g} m"):
+        initial_state(40, 2, np.random.default_rng(0), radius=3.0, min_distance=1.0)
+    x, _ = initial_state(40, 2, np.random.default_rng(0), radius=need, min_distance=1.0)
+    assert x.shape == (40, 2)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from swarm_env.allocation.result import METHODS
+from swarm_env.allocation.result import METHODS, AllocationResult
 from swarm_env.errors import InvalidValueError
 
 
@@ -161,3 +161,39 @@ def check_method(method: str) -> None:
     """Raise unless ``method`` is one of :data:`~swarm_env.allocation.result.METHODS`."""
     if method not in METHODS:
         raise InvalidValueError(f"method must be one of {METHODS}; got {method!r}")
+
+
+def replace_violation(result: AllocationResult, rows) -> AllocationResult:
+    """``result`` with its ``inequality_violation`` measured on ``rows``."""
+    viol = max(0.0, float(np.max(rows[0] @ result.u - rows[1])))
+    return AllocationResult(
+        result.u, result.status, result.residual, result.iterations, result.method,
+        result.feasible, viol, result.shortfall,
+    )  # fmt: skip
+
+
+def normalised_rows(rows: tuple[np.ndarray, np.ndarray] | None):
+    """Rows scaled to unit norm (an exact reformulation); zero rows are kept only if
+    they cannot hold (``0 <= h`` fails), as the least-violation LP must then see them."""
+    if rows is None:
+        return None
+    G, h = rows
+    if sp.issparse(G):
+        norms = np.sqrt(np.asarray(G.multiply(G).sum(axis=1)).ravel())
+        keep = norms > 1e-12 * max(1.0, float(norms.max()))
+        keep |= h < 0  # a zero row that cannot hold must be seen
+        if not keep.any():
+            return None
+        norms = np.where(keep & (norms > 0), norms, 1.0)
+        idx = np.flatnonzero(keep)
+        return sp.diags(1.0 / norms[idx]) @ G[idx], h[idx] / norms[idx]
+    norms = np.sqrt((G * G).sum(axis=1))
+    if norms.min() > 1e-12 * max(1.0, norms.max()):
+        return G / norms[:, None], h / norms
+    zero = norms <= 1e-12 * max(1.0, float(norms.max()))
+    keep = ~zero | (h < 0)
+    if not keep.any():
+        return None
+    norms = np.where(zero, 1.0, norms)
+    G, h, norms = G[keep], h[keep], norms[keep]
+    return G / norms[:, None], h / norms

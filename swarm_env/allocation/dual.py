@@ -93,18 +93,26 @@ def dual_solve(
     -------
     DualSolution
     """
+    with np.errstate(over="ignore", invalid="ignore"):  # divergence shows as -inf values
+        return _dual_solve(C, c, num_equalities, w, lo, hi, gamma, y0, tol, max_iter)
+
+
+def _dual_solve(C, c, num_equalities, w, lo, hi, gamma, y0, tol, max_iter) -> DualSolution:
     q, k = C.shape
     ineq = np.arange(q) >= num_equalities
     winv = 1.0 / w
     ginv = np.where(np.isfinite(gamma), 1.0 / np.where(np.isfinite(gamma), gamma, 1.0), 0.0)
     tol = np.broadcast_to(np.asarray(tol, dtype=float), (q,))
     # Largest primal value in the box: the effort plus every soft row's largest penalty.
+    # (infinite with an unbounded component: then no proof, only the iteration limit)
     reach = np.maximum(np.abs(lo), np.abs(hi))
-    e_max = 0.5 * float(np.sum(w * reach * reach))
-    soft = np.isfinite(gamma)
-    if soft.any():
-        worst = np.abs(C[soft]) @ reach + np.abs(c[soft])
-        e_max += 0.5 * float(np.sum(gamma[soft] * worst * worst))
+    e_max = np.inf
+    if np.isfinite(reach).all():
+        e_max = 0.5 * float(np.sum(w * reach * reach))
+        soft = np.isfinite(gamma)
+        if soft.any():
+            worst = np.abs(C[soft]) @ reach + np.abs(c[soft])
+            e_max += 0.5 * float(np.sum(gamma[soft] * worst * worst))
     y = np.zeros(q) if y0 is None else np.array(y0, dtype=float)
     y[ineq] = np.minimum(y[ineq], 0.0)
 
@@ -114,6 +122,8 @@ def dual_solve(
         cu = C @ u
         value = 0.5 * float(u @ (w * u)) - float(yv @ (cu - c)) - 0.5 * float(yv @ (ginv * yv))
         grad = c - cu - ginv * yv
+        if not (np.isfinite(value) and np.isfinite(grad).all()):
+            value = -np.inf
         return value, grad, u, z
 
     value, grad, u, z = evaluate(y)
@@ -144,14 +154,19 @@ def dual_solve(
             Hr = H.copy()
             Hr[np.diag_indices_from(Hr)] += ridge_factor * scale
             step = np.zeros(q)
-            step[free_rows] = np.linalg.solve(Hr, g_r)
+            try:
+                step[free_rows] = np.linalg.solve(Hr, g_r)
+            except np.linalg.LinAlgError:
+                ridge_factor *= 100.0
+                continue
             step[held] = 0.0
             alpha = 1.0
             for _ in range(12):
                 trial = y + alpha * step
                 trial[ineq] = np.minimum(trial[ineq], 0.0)
                 t_value, t_grad, t_u, t_z = evaluate(trial)
-                if t_value >= value + _ARMIJO * float(grad @ (trial - y)) and t_value >= value:
+                gain = _ARMIJO * float(grad @ (trial - y))
+                if t_value > -np.inf and t_value >= value + gain and t_value >= value:
                     accepted = True
                     break
                 alpha *= 0.5

@@ -1,9 +1,8 @@
-"""The bounded allocation QP (33), with optional inequality rows, warm-started per call."""
+"""The bounded allocation QP (33) with optional inequality rows, warm-started per call."""
 
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 from swarm_env.allocation.active_set import active_set, retarget, working_set_solution
 from swarm_env.allocation.checks import (
@@ -13,6 +12,8 @@ from swarm_env.allocation.checks import (
     as_rows,
     as_vector,
     dense,
+    normalised_rows,
+    replace_violation,
 )
 from swarm_env.allocation.dual import dual_solve, relaxed_solve
 from swarm_env.allocation.fallback import prioritised_solve, relaxed_rows_solve, wls_active_set
@@ -51,25 +52,20 @@ class QPAllocator:
        equalities) is solved exactly, and accepted when the KKT conditions hold
        (method ``"working_set"``).  Along a rollout the active set rarely changes, so
        this is one small linear solve.
-    3. Otherwise OSQP (``P = diag(W)``, ``A = [B; I; G]``, rows of ``B`` and ``G``
-       normalised to unit norm, an exact reformulation that keeps OSQP's equilibration,
-       computed once at setup, valid while the row scales drift) identifies the active
-       set, and that set is solved exactly and verified as in step 2 (method
-       ``"osqp"``); so the answer does not depend on ADMM's iterate.  When the exact
-       check fails but OSQP polished a solution within ``tol``, that is accepted.
-    4. Near the feasibility boundary, where ADMM stalls, an LP (HiGHS) computes the
-       smallest reachable residual and decides; if it is within ``tol`` the exact
-       active-set method started from the LP vertex returns the optimum.  OSQP's
-       "primal infeasible" is accepted only when its certificate, re-checked exactly
-       (Farkas), proves that every bounded ``u`` misses ``nu`` by more than ``tol``; a
-       verified ray is kept and tried first on the next call.
-    5. No ``u`` meets ``B u = nu`` within the box (and rows).  Without rows: the bounded
-       weighted least-squares problem (QCAT ``wls_alloc``), ``min gamma |W_v (B u -
-       nu)|^2 + u' W u`` within the box, status ``"infeasible"``.  With rows: the rows
-       stay hard and the highest-priority rows of ``B u = nu`` exact where possible
-       (:func:`~swarm_env.allocation.fallback.prioritised_solve`); the status is
-       ``"overridden"`` when the box alone would have allowed ``B u = nu`` (the rows
-       overrode it), else ``"infeasible"``.
+    3. The box alone by its dual (:mod:`.dual`: a projected Newton method in ``m``
+       multipliers, warm-started): its optimum is the answer when it meets every row;
+       a dual value above every primal value in the box proves the box infeasible.
+    4. Otherwise OSQP (``A = [B; I; G]``, rows normalised, set up once) identifies the
+       active set and that set is solved exactly and verified (method ``"osqp"``);
+       near the feasibility boundary HiGHS LPs and the exact active-set method decide,
+       OSQP's infeasibility certificates are re-checked exactly (Farkas).
+    5. No ``u`` meets ``B u = nu`` within the box (and rows): the box and the rows stay
+       hard and ``B u = nu`` is met in weighted least squares by priority (QCAT's
+       ``wls_alloc``, ``min gamma |W_v (B u - nu)|^2 + u' W u``; temperature and
+       potential first, then the center; the top rows exact where the box allows),
+       status ``"overridden"`` when the box alone would have allowed ``B u = nu`` (the
+       rows overrode it), else ``"infeasible"``; ``shortfall`` says which rows gave way
+       and by how much.
 
     Parameters
     ----------
@@ -92,6 +88,8 @@ class QPAllocator:
         OSQP iteration limit.  Beyond it the exact LP/active-set path takes over.
     rcond : float, optional
         pinv singular-value cutoff, see :data:`PINV_RCOND`.
+    dual : bool, optional
+        Step 3 (the box by its dual); False goes from step 2 to OSQP, as for comparison.
 
     Notes
     -----
@@ -114,6 +112,7 @@ class QPAllocator:
         gamma: float = DEFAULT_GAMMA,
         max_iter: int = 1000,
         rcond: float = PINV_RCOND,
+        dual: bool = True,
     ) -> None:
         self.num_outputs = m = integer("num_outputs", num_outputs, 1)
         self.num_inputs = k = integer("num_inputs", num_inputs, 1)
@@ -122,6 +121,7 @@ class QPAllocator:
         self.gamma = positive_float("gamma", gamma)
         self.rcond = positive_float("rcond", rcond)
         self.max_iter = integer("max_iter", max_iter, 1)
+        self.dual = bool(dual)
         if weights is None:
             self.weights = np.ones(k)
             self._dsqrt: np.ndarray | None = None
@@ -190,7 +190,7 @@ class QPAllocator:
         B = as_matrix(B, shape=(m, k))
         nu = as_vector(nu, "nu", m, "num_outputs")
         lo, hi = as_bounds(lower, upper, k)
-        rows = _normalised_rows(as_rows(G, h, k))
+        rows = normalised_rows(as_rows(G, h, k))
         tol = tolerance(self.tol, nu)
 
         boxed = bool(np.isfinite(lo).any() or np.isfinite(hi).any())
@@ -231,7 +231,7 @@ class QPAllocator:
             if found is not None:
                 return self._optimal(*found[:2], 0, "working_set", found[2], rows)
         if rows is not None:
-            if not rank_deficient:
+            if not rank_deficient and self.dual:
                 # The box alone first (the dual, fast): infeasible there is infeasible with
                 # the rows; its optimum, if it meets every row, is the optimum with them.
                 sol = self._box_dual(B, nu, lo, hi, tol)
@@ -256,7 +256,7 @@ class QPAllocator:
                 # Last call's infeasibility proof still holds: no need for the main QP.
                 return self._fallback(B, nu, lo, hi, u_p, tol, 0, None)
             self._ray = None
-        if not rank_deficient:
+        if not rank_deficient and self.dual:
             found = self._dual(B, nu, lo, hi, tol)
             if found is not None:
                 return found
@@ -303,8 +303,7 @@ class QPAllocator:
         return None if out is None else (out[0], out[1], (at_lo, at_hi, act))
 
     def _box_dual(self, B, nu, lo, hi, tol):
-        """:func:`~swarm_env.allocation.dual.dual_solve` of the box-bounded QP, warm-started
-        from the last call's multipliers (kept for the next call when it converged)."""
+        """:func:`~.dual.dual_solve` of the box-bounded QP, warm-started."""
         m = self.num_outputs
         exact_rows = np.full(m, np.inf)
         sol = dual_solve(B, nu, m, self.weights, lo, hi, exact_rows, self._y, tol=0.5 * tol)
@@ -312,9 +311,8 @@ class QPAllocator:
         return sol
 
     def _dual_answer(self, B, nu, lo, hi, sol, tol) -> AllocationResult:
-        """The optimum from a converged dual: the exact solution of the active set it
-        identifies when that passes the KKT check, else ``u(y)`` itself (which meets the
-        KKT conditions by construction, and ``B u = nu`` to the dual's tolerance)."""
+        """The optimum from a converged dual: its active set's exact solution when that
+        passes the KKT check, else ``u(y)`` (KKT by construction, ``B u = nu`` to tol)."""
         z = (B.T @ sol.y) / self.weights
         exact = self._exact(B, nu, lo, hi, z <= lo, z >= hi, None, None, tol)
         if exact is not None:
@@ -325,8 +323,7 @@ class QPAllocator:
 
     def _dual(self, B, nu, lo, hi, tol) -> AllocationResult | None:
         """The box-bounded QP by its dual: the optimum, the fallback when the dual proves
-        that no ``u`` in the box meets ``B u = nu``, or None when it did not settle (the
-        OSQP path then decides)."""
+        the box infeasible, or None when it did not settle (OSQP then decides)."""
         sol = self._box_dual(B, nu, lo, hi, tol)
         if sol.status == "converged":
             return self._dual_answer(B, nu, lo, hi, sol, tol)
@@ -603,39 +600,3 @@ class QPAllocator:
         status = "infeasible" if r > tol else "solver_inaccurate"
         ok = r <= tol and viol == 0.0
         return AllocationResult(u, status, r, iters, method, ok, viol, shortfall=B @ u - nu)
-
-
-def replace_violation(result: AllocationResult, rows) -> AllocationResult:
-    """``result`` with its ``inequality_violation`` measured on ``rows``."""
-    viol = max(0.0, float(np.max(rows[0] @ result.u - rows[1])))
-    return AllocationResult(
-        result.u, result.status, result.residual, result.iterations, result.method,
-        result.feasible, viol, result.shortfall,
-    )  # fmt: skip
-
-
-def _normalised_rows(rows: tuple[np.ndarray, np.ndarray] | None):
-    """Rows scaled to unit norm (an exact reformulation); zero rows are kept only if
-    they cannot hold (``0 <= h`` fails), as the least-violation LP must then see them."""
-    if rows is None:
-        return None
-    G, h = rows
-    if sp.issparse(G):
-        norms = np.sqrt(np.asarray(G.multiply(G).sum(axis=1)).ravel())
-        keep = norms > 1e-12 * max(1.0, float(norms.max()))
-        keep |= h < 0  # a zero row that cannot hold must be seen
-        if not keep.any():
-            return None
-        norms = np.where(keep & (norms > 0), norms, 1.0)
-        idx = np.flatnonzero(keep)
-        return sp.diags(1.0 / norms[idx]) @ G[idx], h[idx] / norms[idx]
-    norms = np.sqrt((G * G).sum(axis=1))
-    if norms.min() > 1e-12 * max(1.0, norms.max()):
-        return G / norms[:, None], h / norms
-    zero = norms <= 1e-12 * max(1.0, float(norms.max()))
-    keep = ~zero | (h < 0)
-    if not keep.any():
-        return None
-    norms = np.where(zero, 1.0, norms)
-    G, h, norms = G[keep], h[keep], norms[keep]
-    return G / norms[:, None], h / norms

@@ -46,7 +46,7 @@ def place_positions(
         If the ball is too small (the members would fill more than :data:`MAX_FILL` of
         it), naming the radius that is large enough, or if the tries run out.
     """
-    if min_distance > 0 and _fill(num_members, dim, radius, min_distance) > MAX_FILL:
+    if min_distance > 0 and _fill(num_members, dim, radius, min_distance) > MAX_FILL * (1 + 1e-9):
         need = required_radius(num_members, dim, min_distance)
         raise InvalidValueError(
             f"cannot place {num_members} members {min_distance:g} m apart in a ball of "
