@@ -193,3 +193,21 @@ def test_potential_rate_is_the_time_derivative_of_the_potential():
     h = 1e-6
     fd = (model.outputs(x + h * v, v).potential - model.outputs(x - h * v, v).potential) / (2 * h)
     np.testing.assert_allclose(model.outputs(x, v).potential_rate, fd, rtol=1e-7)
+
+
+@pytest.mark.parametrize("m", [64, 257])
+def test_compiled_interaction_equals_the_numpy_law(m, monkeypatch):
+    from swarm_env.core import kernels
+
+    assert kernels.available()
+    params = SwarmParams(num_members=m, repulsion=3.0, attraction=0.7)
+    model = SwarmModel(params)
+    x = np.random.default_rng(m).uniform(-10.0, 10.0, (m, 2))
+    fast, d_fast = model._interaction(x)
+    monkeypatch.setattr(kernels, "KERNEL_FROM", 10**9)  # the numpy law
+    slow, d_slow = model._interaction(x)
+    np.testing.assert_allclose(fast, slow, rtol=1e-10, atol=1e-10 * np.abs(slow).max())
+    assert d_fast == pytest.approx(d_slow, rel=1e-12)
+    x[5] = x[9]  # coincident members are still refused
+    with pytest.raises(CoincidentMembersError):
+        model._interaction(x)

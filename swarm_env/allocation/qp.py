@@ -241,9 +241,8 @@ class QPAllocator:
                         B, nu, nu, lo, hi, u0, tol, rows, rows[0] @ u0 > rows[1], fallback=True
                     )
                 if sol.status == "converged":
-                    violated = rows[0] @ sol.u > rows[1] + 1e-9 * max(
-                        1.0, float(np.max(np.abs(rows[1])))
-                    )
+                    row_tol = 1e-9 * max(1.0, float(np.max(np.abs(rows[1]))))
+                    violated = rows[0] @ sol.u > rows[1] + row_tol
                     if not violated.any():
                         found = self._dual_answer(B, nu, lo, hi, sol, tol)
                         return replace_violation(found, rows)
@@ -544,10 +543,9 @@ class QPAllocator:
         return AllocationResult(u, "solver_inaccurate", r, iters, "active_set", r <= tol)
 
     def _relaxed(self, B, nu, u, tol, iters, rows, box_ok) -> AllocationResult:
-        """The result of a relaxed answer: ``"overridden"`` when the box alone allowed
-        ``B u = nu`` (the rows overrode it), ``"infeasible"`` when the box did not."""
+        """A relaxed answer: ``"overridden"`` if the box alone allowed B u = nu, else not."""
         r = residual(B, u, nu)
-        viol, row_tol = 0.0, 0.0
+        viol = row_tol = 0.0
         if rows is not None:
             viol = max(0.0, float(np.max(rows[0] @ u - rows[1])))
             row_tol = 1e-9 * max(1.0, float(np.max(np.abs(rows[1]))))

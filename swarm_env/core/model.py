@@ -18,10 +18,12 @@ the drift and ``B`` cannot disagree (see ``paper/ERRATA.md`` for why the printed
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from swarm_env.core import kernels
 from swarm_env.core.params import SwarmParams
 from swarm_env.errors import CoincidentMembersError, InvalidValueError
 
@@ -129,6 +131,12 @@ class SwarmModel:
 
     def _interaction(self, x: np.ndarray) -> tuple[np.ndarray, float]:
         """u_in and the smallest pair distance (m) at ``x`` (validated (M, n))."""
+        if self.num_members >= kernels.KERNEL_FROM and kernels.available():
+            u_in, r2_min = kernels.pair_interaction(
+                x, self.params.repulsion, self.params.attraction
+            )
+            if r2_min > 0.0:
+                return u_in, math.sqrt(r2_min)
         diff = x[:, None, :] - x[None, :, :]
         r2 = np.einsum("ijk,ijk->ij", diff, diff)
         # an infinite self-distance gives a zero self-coefficient and leaves the minimum
