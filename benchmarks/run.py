@@ -11,7 +11,7 @@ import numpy as np
 
 from benchmarks.common import format_rows, time_call
 
-WHAT = ("all", "allocation", "model", "robots", "env", "envelope")
+WHAT = ("all", "allocation", "model", "robots", "env", "envelope", "scale")
 
 __all__ = ["WHAT", "bench_model", "run_benchmarks"]
 
@@ -41,7 +41,7 @@ def bench_model(sizes=(6, 20, 100, 1000), *, quick: bool = False) -> list[dict]:
     return rows
 
 
-def run_benchmarks(what: str = "all", *, quick: bool = False) -> str:
+def run_benchmarks(what: str = "all", *, quick: bool = False, plot: str | None = None) -> str:
     """Run the named benchmark group(s) and return the printed report."""
     out = []
     if what in ("all", "model"):
@@ -60,6 +60,13 @@ def run_benchmarks(what: str = "all", *, quick: bool = False) -> str:
         from benchmarks.envs import bench_envs
 
         out.append(bench_envs(quick=quick))
+    if what in ("all", "scale"):
+        from benchmarks.scale import bench_scale, format_scale, plot_scale
+
+        result = bench_scale(quick=quick)
+        if plot is not None:
+            plot_scale(result, plot)
+        out.append(format_scale(result))
     if what in ("all", "envelope"):
         from benchmarks.envelope import bench_envelope, format_bench
 

@@ -248,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="speed benchmarks, ratios measured in one run")
     bench.add_argument(
         "what", nargs="?", default="all",
-        choices=("all", "allocation", "model", "robots", "env", "envelope"),
+        choices=("all", "allocation", "model", "robots", "env", "envelope", "scale"),
     )  # fmt: skip
     bench.add_argument("--quick", action="store_true", help="fewer repeats")
     bench.set_defaults(func=_cmd_bench)
