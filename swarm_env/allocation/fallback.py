@@ -18,7 +18,7 @@ import scipy.sparse as sp
 
 from swarm_env.allocation.active_set import active_set, block, ratio_test, worst_multiplier
 from swarm_env.allocation.lp import least_violation, min_residual_lp
-from swarm_env.allocation.osqp_problem import OSQP_INF, SOLVED
+from swarm_env.allocation.osqp_problem import OSQP_INF, PRIMAL_INFEASIBLE, SOLVED
 
 _ACCEPTED = (
     SOLVED,
@@ -185,31 +185,48 @@ def relaxed_rows_solve(
 
     Returns
     -------
-    (u, iterations), or None when OSQP found no finite answer (or it is primal
-    infeasible: no ``u`` in the box meets the rows). An inaccurate or iteration-capped
-    answer is returned: the caller measures its residual and row violation.
+    (u, iterations), or None when OSQP found no finite answer. When no ``u`` in the box
+    meets every row, the rows are softened (slacks 10^6 times heavier than ``B u = nu``).
+    An inaccurate or iteration-capped answer is returned: the caller measures its
+    residual and row violation.
     """
     m, k = B.shape
     r = G.shape[0]
     top = float(v.max())
-    P = sp.diags(np.concatenate([w, v]) / top, format="csc")
-    A = sp.vstack(
-        [
-            sp.hstack([sp.csr_matrix(B), -sp.identity(m)]),
-            sp.hstack([sp.identity(k), sp.csr_matrix((k, m))]),
-            sp.hstack([sp.csr_matrix(G), sp.csr_matrix((r, m))]),
-        ],
-        format="csc",
-    )
+    B, G = sp.csr_matrix(B), sp.csr_matrix(G)
     lower = np.concatenate([nu, np.maximum(lo, -OSQP_INF), np.full(r, -OSQP_INF)])
     upper = np.concatenate([nu, np.minimum(hi, OSQP_INF), np.minimum(h, OSQP_INF)])
+    weights = np.concatenate([w, v]) / top
+    blocks = [[B, -sp.identity(m)], [sp.identity(k), None], [G, None]]
+    found = _solve_sparse(weights, blocks, lower, upper)
+    if found is None or found[2] in PRIMAL_INFEASIBLE:
+        # No u in the box meets every row: the rows get slacks t >= 0, 10^6 times heavier
+        # than the heaviest row of B u = nu, so they give way by the least the box allows.
+        weights = np.concatenate([weights, np.full(r, 1e6)])
+        blocks = [
+            [B, -sp.identity(m), None], [sp.identity(k), None, None],
+            [G, None, -sp.identity(r)], [None, None, sp.identity(r)],
+        ]  # fmt: skip
+        lower = np.concatenate([lower, np.zeros(r)])
+        upper = np.concatenate([upper, np.full(r, OSQP_INF)])
+        found = _solve_sparse(weights, blocks, lower, upper)
+    if found is None or found[2] not in _ACCEPTED:
+        return None
+    return np.clip(found[0][:k], lo, hi), found[1]
+
+
+def _solve_sparse(weights, blocks, lower, upper):
+    """OSQP on ``min 1/2 x' diag(weights) x`` s.t. ``lower <= A x <= upper``; ``A`` from
+    ``blocks`` (``scipy.sparse.bmat``). Returns ``(x, iterations, status)`` or None."""
+    A = sp.bmat(blocks, format="csc")
     solver = osqp.OSQP()
     solver.setup(
-        P, np.zeros(k + m), A, lower, upper, verbose=False, eps_abs=1e-7, eps_rel=1e-7,
-        polishing=True, polish_refine_iter=5, max_iter=4000,
+        sp.diags(weights, format="csc"), np.zeros(weights.size), A, lower, upper,
+        verbose=False, eps_abs=1e-6, eps_rel=1e-6, polishing=True, polish_refine_iter=5,
+        max_iter=2000,
     )  # fmt: skip
     res = solver.solve(raise_error=False)
     x = np.asarray(res.x, dtype=float)
-    if res.info.status_val not in _ACCEPTED or not np.isfinite(x).all():
+    if not np.isfinite(x).all():
         return None
-    return np.clip(x[:k], lo, hi), int(res.info.iter)
+    return x, int(res.info.iter), res.info.status_val

@@ -236,10 +236,13 @@ class QPAllocator:
                 # the rows; its optimum, if it meets every row, is the optimum with them.
                 sol = self._box_dual(B, nu, lo, hi, tol)
                 if sol.status == "infeasible":
-                    u0 = np.clip(sol.u, lo, hi)
-                    return self._generate(
-                        B, nu, nu, lo, hi, u0, tol, rows, rows[0] @ u0 > rows[1], fallback=True
+                    # start from the rows that the relaxed answer without rows violates
+                    box = relaxed_solve(
+                        B, nu, self.weights, self._fb_v, self.priorities, lo, hi, tol
                     )
+                    u0 = np.clip(sol.u if box is None else box[0], lo, hi)
+                    start = rows[0] @ u0 > rows[1]
+                    return self._generate(B, nu, nu, lo, hi, u0, tol, rows, start, fallback=True)
                 if sol.status == "converged":
                     row_tol = 1e-9 * max(1.0, float(np.max(np.abs(rows[1]))))
                     violated = rows[0] @ sol.u > rows[1] + row_tol
@@ -447,12 +450,8 @@ class QPAllocator:
         box_ok: bool | None = None,
     ) -> AllocationResult:
         """Rows by constraint generation: solve with the rows known to matter, add the
-        ones the answer violates, repeat.
-
-        An answer that is optimal with a subset of the rows and satisfies all of them is
-        optimal with all of them, so this is exact; it keeps the QP small when most rows
-        (far pairs) never bind.
-        """
+        ones the answer violates, repeat (exact: an answer optimal with a subset of the
+        rows that meets all of them is optimal with all; the QP stays small)."""
         G, h = rows
         row_tol = 1e-9 * max(1.0, float(np.max(np.abs(h))))
         use = start.copy()
