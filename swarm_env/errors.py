@@ -14,6 +14,7 @@ keeps working.
 :class:`SolverError`           a numerical solver failed where it should not (``RuntimeError``)
 :class:`NotCopyableError`      an object that owns an engine cannot be copied (``TypeError``)
 :class:`DisplayUnavailableError` a GUI was asked for without a display (``RuntimeError``)
+:class:`EnvelopeWarning`         a warning: the design point is outside the envelope
 =============================  ================================================
 """
 
@@ -23,6 +24,7 @@ __all__ = [
     "CoincidentMembersError",
     "ConfigError",
     "DisplayUnavailableError",
+    "EnvelopeWarning",
     "InvalidValueError",
     "NotCopyableError",
     "SolverError",
@@ -68,3 +70,8 @@ class NotCopyableError(SwarmEnvError, TypeError):
 class DisplayUnavailableError(SwarmEnvError, RuntimeError):
     """A GUI window (PyBullet's, ``render_mode="human"``) was asked for where no display
     can be reached; the message says how to provide one (e.g. ``xvfb-run -a``)."""
+
+
+class EnvelopeWarning(UserWarning):
+    """A design point lies outside the operational envelope: ``B u = nu`` cannot hold
+    within the bound there, and the allocation will relax it."""

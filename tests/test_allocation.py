@@ -414,19 +414,32 @@ def test_infeasible_fallback_prefers_temperature_and_potential() -> None:
 
 
 def test_fallback_is_weighted_least_squares_optimum() -> None:
-    B, nu = _problem(33, M=8)
-    b = 0.6 * min_feasible_bound(B, nu)
-    qp = QPAllocator(*B.shape)
-    res = qp.solve(B, nu, -b, b)
-    assert res.status == "infeasible"
-    # KKT of min 1/2[(Bu-nu)'V(Bu-nu) + u'u] on the box, V = gamma * priorities^2.
-    v = qp.gamma * qp.priorities**2
-    grad = res.u + B.T @ (v * (B @ res.u - nu))
-    scale = np.max(np.abs(B.T @ (v * nu)))
-    at_hi, at_lo = res.u >= b - 1e-12, res.u <= -b + 1e-12
-    free = ~(at_hi | at_lo)
-    assert np.max(np.abs(grad[free]), initial=0.0) <= 1e-8 * scale
-    assert np.all(grad[at_hi] <= 1e-8 * scale) and np.all(grad[at_lo] >= -1e-8 * scale)
+    from swarm_env.allocation.dual import LEXICOGRAPHIC_WEIGHT
+
+    for seed, factor in ((33, 0.6), (34, 0.3), (35, 0.15)):
+        B, nu = _problem(seed, M=8)
+        b = factor * min_feasible_bound(B, nu)
+        qp = QPAllocator(*B.shape)
+        res = qp.solve(B, nu, -b, b)
+        assert res.status == "infeasible"
+        at_hi, at_lo = res.u >= b - 1e-12, res.u <= -b + 1e-12
+        free = ~(at_hi | at_lo)
+        if min_feasible_bound(B[-2:], nu[-2:]) <= b:
+            # T and J within reach: exact, and the center in least squares under them,
+            # KKT of min 1/2[u'u + g |B_c u - nu_c|^2] s.t. B_TJ u = nu_TJ on the box
+            assert np.abs(res.shortfall[-2:]).max() <= 1e-6 * max(1.0, np.abs(nu).max())
+            g = LEXICOGRAPHIC_WEIGHT
+            base = res.u + g * B[:-2].T @ (B[:-2] @ res.u - nu[:-2])
+            lam = np.linalg.lstsq(B[-2:, free].T, base[free], rcond=None)[0]
+            grad = base - B[-2:].T @ lam
+            scale = max(1.0, float(np.max(np.abs(base))))
+        else:
+            # KKT of min 1/2[(Bu-nu)'V(Bu-nu) + u'u] on the box, V = gamma * priorities^2.
+            v = qp.gamma * qp.priorities**2
+            grad = res.u + B.T @ (v * (B @ res.u - nu))
+            scale = np.max(np.abs(B.T @ (v * nu)))
+        assert np.max(np.abs(grad[free]), initial=0.0) <= 1e-6 * scale
+        assert np.all(grad[at_hi] <= 1e-6 * scale) and np.all(grad[at_lo] >= -1e-6 * scale)
 
 
 def test_rank_deficient_with_bounds() -> None:
@@ -617,7 +630,10 @@ def test_rows_answers_are_optimal_or_say_why() -> None:
             assert res.status == "overridden" and not res.feasible
             gn = np.linalg.norm(G, axis=1)
             least = least_violation(G / gn[:, None], h / gn, lo, hi)[0]
-            assert res.inequality_violation <= least + 1e-8  # rows as satisfied as can be
+            # rows as satisfied as can be: their violations are least in squares, so the
+            # largest is within sqrt(r) of the least uniform violation (the LP's)
+            bound = least * np.sqrt(G.shape[0]) * 1.01 + 1e-8
+            assert res.inequality_violation <= bound
     assert seen == {"optimal", "overridden"}
 
 

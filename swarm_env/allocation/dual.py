@@ -32,6 +32,11 @@ __all__ = ["DualSolution", "dual_solve", "relaxed_solve"]
 
 # Armijo sufficient-increase constant.
 _ARMIJO = 1e-4
+#: Weight of the lower-priority rows against the effort when the top rows are held
+#: exact (:func:`relaxed_solve`, step 1): large enough that their residual, not the
+#: effort, decides (the answer agrees with 100x the weight to 5 digits), small enough
+#: that the dual stays well conditioned.
+LEXICOGRAPHIC_WEIGHT = 100.0
 
 
 @dataclass(frozen=True)
@@ -198,10 +203,13 @@ def relaxed_solve(
 ) -> tuple[np.ndarray, np.ndarray, int] | None:
     """The box-bounded answer when ``B u = nu`` cannot hold: least squares by priority.
 
-    1. ``min 1/2 [u' W u + (B u - nu)' V (B u - nu)]`` within the box (``V = diag(v)``,
-       ``v = gamma priorities^2``: QCAT's ``wls_alloc``).
-    2. If that meets the highest-priority rows within ``tol``, they are made exact and
-       only the others stay in least squares.
+    1. If the box allows the highest-priority rows (temperature and potential) alone,
+       they are met exactly and the others in least squares:
+       ``min 1/2 [u' W u + g |B_c u - nu_c|^2]`` s.t. ``B_top u = nu_top``
+       (``g`` = :data:`LEXICOGRAPHIC_WEIGHT` times the largest effort weight).
+    2. Otherwise every row is met in weighted least squares, ``min 1/2 [u' W u +
+       (B u - nu)' V (B u - nu)]`` (``V = diag(v)``, ``v = gamma priorities^2``: QCAT's
+       ``wls_alloc``).
 
     Returns
     -------
@@ -210,15 +218,18 @@ def relaxed_solve(
     """
     m = B.shape[0]
     tols = np.full(m, 1e-9 * max(1.0, float(np.max(np.abs(nu)))))
-    sol = dual_solve(B, nu, m, w, lo, hi, v, y0, tol=tols)
-    iters = sol.iterations
+    top = priorities >= priorities.max()
+    iters = 0
+    if not top.all():
+        # Lexicographic: the top rows exact if the box allows them (the other rows then
+        # in least squares), else every row in weighted least squares.
+        gamma = np.where(top, np.inf, LEXICOGRAPHIC_WEIGHT * float(w.max()))
+        sol = dual_solve(B, nu, m, w, lo, hi, gamma, y0, tol=np.where(top, 0.5 * tol, tols))
+        iters += sol.iterations
+        if sol.status == "converged":
+            return sol.u, sol.y, iters
+    sol = dual_solve(B, nu, m, w, lo, hi, v, None, tol=tols)
+    iters += sol.iterations
     if sol.status != "converged":
         return None
-    top = priorities >= priorities.max()
-    if not top.all() and np.abs(B[top] @ sol.u - nu[top]).max() <= tol:
-        gamma = np.where(top, np.inf, v)
-        again = dual_solve(B, nu, m, w, lo, hi, gamma, sol.y, tol=np.where(top, 0.5 * tol, tols))
-        iters += again.iterations
-        if again.status == "converged":
-            sol = again
     return sol.u, sol.y, iters

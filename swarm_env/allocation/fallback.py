@@ -170,49 +170,71 @@ def relaxed_rows_solve(
     nu: np.ndarray,
     w: np.ndarray,
     v: np.ndarray,
+    priorities: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
     G: np.ndarray,
     h: np.ndarray,
 ) -> tuple[np.ndarray, int] | None:
-    """``min 1/2 [u' W u + s' V s]`` s.t. ``B u - s = nu``, box, ``G u <= h`` by OSQP.
+    """The relaxed allocation with hard rows ``G u <= h`` by OSQP, in the stated order.
 
-    The rows of ``B u = nu`` are soft (``s`` their residuals, weights ``v``), the box and
-    the rows hard: the relaxed allocation of :func:`prioritised_solve` in one sparse QP
-    of ``k + m`` variables, set up per call (the rows change every call). The objective
-    is divided by ``max(v)`` so that its weights are at most 1 (OSQP's equilibration
-    handles the rest) and the answer is polished (an exact solve on the active set).
+    ``min 1/2 [u' W u + s' V s]`` s.t. ``B_soft u - s = nu_soft``, ``B_hard u = nu_hard``,
+    box, ``G u <= h``: first with the highest-priority rows hard (temperature and
+    potential exact, the center in least squares), and if that is infeasible with every
+    row of ``B u = nu`` soft; if even the box and the rows alone are infeasible, the rows
+    get slacks ``t >= 0`` 10^6 times heavier than any row of ``B u = nu`` (they give way
+    by the least the box allows). One sparse QP a try, set up per call (the rows change
+    every call); the objective is divided by ``max(v)`` and the answer polished.
 
     Returns
     -------
-    (u, iterations), or None when OSQP found no finite answer. When no ``u`` in the box
-    meets every row, the rows are softened (slacks 10^6 times heavier than ``B u = nu``).
-    An inaccurate or iteration-capped answer is returned: the caller measures its
-    residual and row violation.
+    (u, iterations), or None when OSQP found no finite answer. An inaccurate or
+    iteration-capped answer is returned: the caller measures its residual and rows.
     """
+    top = priorities >= priorities.max()
+    iters = 0
+    for hard in ((top, False), (np.zeros_like(top), False), (np.zeros_like(top), True)):
+        if hard[0].all():
+            continue
+        found = _relaxed_qp(B, nu, w, v, lo, hi, G, h, *hard)
+        if found is None:
+            continue
+        iters += found[1]
+        if found[2] in PRIMAL_INFEASIBLE:
+            continue
+        if found[2] not in _ACCEPTED:
+            return None
+        return np.clip(found[0][: B.shape[1]], lo, hi), iters
+    return None
+
+
+def _relaxed_qp(B, nu, w, v, lo, hi, G, h, hard, soft_rows):
+    """One try of :func:`relaxed_rows_solve` (``hard``: rows of B met exactly)."""
     m, k = B.shape
     r = G.shape[0]
+    soft = ~hard
+    s = int(soft.sum())
     top = float(v.max())
-    B, G = sp.csr_matrix(B), sp.csr_matrix(G)
-    lower = np.concatenate([nu, np.maximum(lo, -OSQP_INF), np.full(r, -OSQP_INF)])
-    upper = np.concatenate([nu, np.minimum(hi, OSQP_INF), np.minimum(h, OSQP_INF)])
-    weights = np.concatenate([w, v]) / top
-    blocks = [[B, -sp.identity(m)], [sp.identity(k), None], [G, None]]
-    found = _solve_sparse(weights, blocks, lower, upper)
-    if found is None or found[2] in PRIMAL_INFEASIBLE:
-        # No u in the box meets every row: the rows get slacks t >= 0, 10^6 times heavier
-        # than the heaviest row of B u = nu, so they give way by the least the box allows.
-        weights = np.concatenate([weights, np.full(r, 1e6)])
-        blocks = [
-            [B, -sp.identity(m), None], [sp.identity(k), None, None],
-            [G, None, -sp.identity(r)], [None, None, sp.identity(r)],
-        ]  # fmt: skip
-        lower = np.concatenate([lower, np.zeros(r)])
-        upper = np.concatenate([upper, np.full(r, OSQP_INF)])
-        found = _solve_sparse(weights, blocks, lower, upper)
-    if found is None or found[2] not in _ACCEPTED:
-        return None
-    return np.clip(found[0][:k], lo, hi), found[1]
+    Bs, Bh, Gs = sp.csr_matrix(B[soft]), sp.csr_matrix(B[hard]), sp.csr_matrix(G)
+    weights = [w / top, v[soft] / top]
+    blocks = [[Bs, -sp.identity(s)], [sp.identity(k), None], [Gs, None]]
+    lower = [nu[soft], np.maximum(lo, -OSQP_INF), np.full(r, -OSQP_INF)]
+    upper = [nu[soft], np.minimum(hi, OSQP_INF), np.minimum(h, OSQP_INF)]
+    if hard.any():
+        blocks.append([Bh, None])
+        lower.append(nu[hard])
+        upper.append(nu[hard])
+    if soft_rows:
+        weights.append(np.full(r, 1e6))
+        for row in blocks:
+            row.append(None)
+        blocks[2][-1] = -sp.identity(r)
+        blocks.append([None, None, sp.identity(r)])
+        lower.append(np.zeros(r))
+        upper.append(np.full(r, OSQP_INF))
+    return _solve_sparse(
+        np.concatenate(weights), blocks, np.concatenate(lower), np.concatenate(upper)
+    )
 
 
 def _solve_sparse(weights, blocks, lower, upper):

@@ -456,8 +456,7 @@ class QPAllocator:
         row_tol = 1e-9 * max(1.0, float(np.max(np.abs(h))))
         use = start.copy()
         iters = 0
-        # whether the box alone meets B u = nu: the same every round
-        box: dict[str, bool] = {} if box_ok is None else {"ok": box_ok}
+        box: dict[str, bool] = {} if box_ok is None else {"ok": box_ok}  # the same each round
         for _ in range(_MAX_ROUNDS):
             sub = (dense(G[use]), h[use]) if use.any() else None
             if fallback:
@@ -477,7 +476,9 @@ class QPAllocator:
             # the rows held at this answer, as a mask over all rows: the next warm start
             self._ws = (self._ws[0], self._ws[1], gu >= h - row_tol)
         feasible = res.feasible and viol <= row_tol
-        return AllocationResult(res.u, res.status, res.residual, iters, res.method, feasible, viol)
+        return AllocationResult(
+            res.u, res.status, res.residual, iters, res.method, feasible, viol, res.shortfall
+        )
 
     def _solve_rows(self, B, nu, target, lo, hi, u_p, tol, rows, box=None) -> AllocationResult:
         """Steps 3-5 with inequality rows (``box`` caches the box-only check across the
@@ -569,7 +570,7 @@ class QPAllocator:
             self._fb_y = None
         else:
             G, h = rows
-            out = relaxed_rows_solve(B, nu, self.weights, self._fb_v, lo, hi, G, h)
+            out = relaxed_rows_solve(B, nu, self.weights, self._fb_v, self.priorities, lo, hi, G, h)
             if out is None:
                 row_tol = 1e-9 * max(1.0, float(np.max(np.abs(h))))
                 out = prioritised_solve(

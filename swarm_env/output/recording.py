@@ -83,6 +83,8 @@ def swarm_metrics(
     steady_fraction : float
         Share of the run, at its end, taken as steady state (0.25: last quarter).
     """
+    if len(series.get("t", ())) == 0:
+        return {"steps": 0}  # nothing was recorded (the run failed before its first step)
     n = len(series["t"])
     if n == 0:
         return {"steps": 0}

@@ -18,6 +18,7 @@ from swarm_env.core.params import ControllerGains, SwarmParams
 from swarm_env.core.references import Reference
 from swarm_env.core.simulation import SwarmSimulation, initial_state
 from swarm_env.core.sliding import SlidingController
+from swarm_env.errors import InvalidValueError
 from swarm_env.validation import positive_float, positive_int
 
 __all__ = ["RegulationConfig", "build_regulation"]
@@ -56,6 +57,11 @@ class RegulationConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "duration", positive_float("duration", self.duration))
         object.__setattr__(self, "dt", positive_float("dt", self.dt))
+        if self.duration < self.dt * (1 - 1e-9):
+            raise InvalidValueError(
+                f"duration={self.duration:g} s is shorter than one step (dt={self.dt:g} s): "
+                f"give a duration of at least {self.dt:g} s"
+            )
         object.__setattr__(self, "num_members", positive_int("num_members", self.num_members, 2))
         if self.params.num_members != self.num_members:
             object.__setattr__(self, "params", self.params.with_members(self.num_members))

@@ -135,6 +135,12 @@ class WmrConfig:
         setf(self, "num_members", positive_int("num_members", self.num_members, 2))
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise InvalidValueError(f"duration must be > 0 seconds, got {self.duration}")
+        tick = 1.0 / self.loop.control_hz
+        if self.duration < tick * (1 - 1e-9):
+            raise InvalidValueError(
+                f"duration={self.duration:g} s is shorter than one control tick ({tick:.4g} s): "
+                f"give a duration of at least {tick:.4g} s"
+            )
         base = SwarmParams() if self.params is None else self.params
         if base.dim != 2:
             raise InvalidValueError(f"wmr-circle is planar: params.dim must be 2, got {base.dim}")
@@ -165,6 +171,50 @@ class WmrConfig:
             params=scale.params(self.params),
             gains=None if default_gains else scale.gains(self.gains),
         )
+
+    @property
+    def view_radius(self) -> float:
+        """Half-width (m) of the ground the overview camera frames: the circle plus the
+        swarm's spread at its target (1.5 rms radii, at least 4.5 m)."""
+        rms = math.sqrt(2.0 * self.potential_target / float(self.params.potential_weights.sum()))
+        return self.radius + max(4.5, 1.5 * rms)
+
+    def envelope(self) -> dict[str, float | bool]:
+        """Whether the design point lies inside the operational envelope, before a run.
+
+        The least infinity-norm LP (:func:`~swarm_env.allocation.min_feasible_bound`) is
+        solved for the sliding laws' ``nu`` at the seeded start and at the start posed at
+        the targets (positions scaled about the center so that J = J_des, velocities
+        about the mean so that T = T_des). A bound below either value cannot meet
+        ``B u = nu`` there: the allocation will relax it (the safety rows stay hard).
+
+        Returns
+        -------
+        dict
+            ``min_bound_start``, ``min_bound_target`` (N), ``outside_start`` (the
+            transient bound is below the start's), ``outside_target`` (the steady bound
+            is below the target's).
+        """
+        from swarm_env.allocation import min_feasible_bound
+
+        model = SwarmModel(self.params)
+        controller = SlidingController(self.gains)
+        ref = self.reference
+        x, v = self.initial_state(np.random.default_rng(self.seed))
+        ev = model.evaluate(x, v)
+        start = min_feasible_bound(ev.effectiveness, controller.compute(ev, ref.sample(0)).nu)
+        out = ev.outputs
+        xt = out.center + (x - out.center) * math.sqrt(self.potential_target / out.potential)
+        vbar = v.mean(axis=0)
+        vt = vbar + (v - vbar) * math.sqrt(self.temperature_target / out.temperature)
+        evt = model.evaluate(xt, vt)
+        target = min_feasible_bound(evt.effectiveness, controller.compute(evt, ref.sample(0)).nu)
+        return {
+            "min_bound_start": float(start),
+            "min_bound_target": float(target),
+            "outside_start": bool(start > self.bounds.transient),
+            "outside_target": bool(target > self.bounds.steady),
+        }
 
     @property
     def start_radius(self) -> float:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections import Counter
 from dataclasses import asdict
 from pathlib import Path
@@ -22,6 +23,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from swarm_env.allocation.pinv import residual
+from swarm_env.errors import EnvelopeWarning
 from swarm_env.output.recording import Recorder, RunResult, swarm_metrics, write_json
 from swarm_env.scenarios.wmr_circle import WmrConfig, build_two_loop
 from swarm_env.validation import choice, integer
@@ -80,6 +82,7 @@ def wmr_metrics(series: dict[str, np.ndarray], config: WmrConfig, body_radius: f
         allocation_status_counts=dict(sorted(status.items())),
         max_allocation_residual=float(np.max(series["allocation_error"])),
         max_inequality_violation=float(np.max(series["inequality_violation"])),
+        **_shortfall_metrics(series["shortfall"], steady),
         safety_steps=int(np.sum(series["safety_rows"] > 0)),
         model_temperature_steady_error=model["temperature_steady_error"],
         model_potential_steady_error=model["potential_steady_error"],
@@ -93,6 +96,17 @@ def wmr_metrics(series: dict[str, np.ndarray], config: WmrConfig, body_radius: f
     return m
 
 
+def _shortfall_metrics(shortfall: np.ndarray, steady: np.ndarray) -> dict[str, float]:
+    """Largest |B u - nu| of the center rows, the T row and the J row, over the run and
+    after the bound switch: which rows the allocation relaxed, and by how much."""
+    out = {}
+    for name, cols in (("center", slice(0, -2)), ("temperature", -2), ("potential", -1)):
+        part = shortfall[:, cols].reshape(len(shortfall), -1).max(axis=1)
+        out[f"max_shortfall_{name}"] = float(part.max())
+        out[f"max_shortfall_{name}_steady"] = float(part[steady].max()) if steady.any() else 0.0
+    return out
+
+
 class _Frames:
     """Video frames of a run: the camera preset, trails and overlay."""
 
@@ -104,7 +118,7 @@ class _Frames:
         self.tail_frames = int(1.5 * fps)  # each robot's last 1.5 s, in its colour
         angles = np.linspace(0, 2 * np.pi, 121)
         self.circle = np.array([config.reference.center(a)[0] for a in angles])[:, :2]
-        self.view_radius = config.radius + 4.5
+        self.view_radius = config.view_radius
         self.spread = 0.0  # follow camera's radius: grows at once, shrinks slowly
 
     def frame(self, tick, outputs: dict[str, float]) -> np.ndarray:
@@ -177,6 +191,17 @@ def run_wmr_circle(
     integer("fps", fps, 1, config.loop.control_hz)
     choice("camera", camera, CAMERAS)
     rng = np.random.default_rng(config.seed)
+    envelope = config.envelope()
+    if envelope["outside_start"] or envelope["outside_target"]:
+        warnings.warn(
+            f"wmr-circle design point outside the operational envelope: B u = nu needs "
+            f"|u| >= {envelope['min_bound_start']:.1f} N at the start (bound "
+            f"{config.bounds.transient:g} N) and {envelope['min_bound_target']:.1f} N at the "
+            f"targets (bound {config.bounds.steady:g} N); the allocation will relax it "
+            "(safety rows stay hard), counted in allocation_status_counts",
+            EnvelopeWarning,
+            stacklevel=2,
+        )
     loop = build_two_loop(config)
     model = loop.sim.model
     out_dir = Path(out) if out is not None else None
@@ -220,6 +245,7 @@ def run_wmr_circle(
         realtime_factor=sim_time / wall if wall > 0 else None,
         seed=config.seed,
         error=error,
+        envelope=envelope,
         video=str(video_path) if video_path is not None else None,
         camera=camera if video_path is not None else None,
         config=_config_dict(config),
@@ -263,6 +289,7 @@ def _record(rec: Recorder, tick, model, config: WmrConfig) -> dict[str, Any]:
         # B u - nu recomputed here from what the model applied, not taken from the solver
         allocation_error=residual(step.evaluation.effectiveness, step.u.ravel(), step.control.nu),
         inequality_violation=step.allocation.inequality_violation,
+        shortfall=np.abs(step.evaluation.effectiveness @ step.u.ravel() - step.control.nu),
         safety_rows=step.safety_rows,
         bound=math.nan if step.bound is None else step.bound,
         robot_xy=robots.position,

@@ -1,0 +1,67 @@
+"""The relaxation order of the allocation: the box and the rows stay hard, B u = nu gives
+way, temperature and potential before the center; each case forced on purpose."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm_env.allocation import QPAllocator, min_feasible_bound
+
+
+def _problem(seed: int, k: int = 12):
+    rng = np.random.default_rng(seed)
+    B = rng.normal(size=(4, k))
+    nu = rng.normal(size=4) * 3.0
+    return B, nu
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_box_too_small_relaxes_the_center_before_t_and_j(seed):
+    B, nu = _problem(seed)
+    top = min_feasible_bound(B[2:], nu[2:])  # T and J alone
+    full = min_feasible_bound(B, nu)
+    assert top < full
+    bound = 0.5 * (top + full)  # T and J reachable, the whole nu not
+    res = QPAllocator(4, B.shape[1]).solve(B, nu, -bound, bound)
+    assert res.status == "infeasible" and not res.feasible
+    assert np.abs(res.u).max() <= bound + 1e-12  # the box holds
+    shortfall = B @ res.u - nu
+    np.testing.assert_allclose(res.shortfall, shortfall, atol=1e-12)
+    assert np.abs(shortfall[2:]).max() <= 1e-6 * max(1.0, np.abs(nu).max())  # T, J exact
+    assert np.abs(shortfall[:2]).max() > 1e-3  # the center gave way
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_rows_that_conflict_with_b_u_nu_override_it_and_hold(seed):
+    B, nu = _problem(seed)
+    bound = 2.0 * min_feasible_bound(B, nu)  # the box alone allows B u = nu
+    G = B[:1].copy()  # a row asking the center's first axis for 1 less than nu
+    h = np.array([nu[0] - 1.0])
+    res = QPAllocator(4, B.shape[1]).solve(B, nu, -bound, bound, G=G, h=h)
+    assert res.status == "overridden"
+    assert res.inequality_violation <= 1e-9 and (G @ res.u - h).max() <= 1e-8  # row holds
+    assert np.abs(res.u).max() <= bound + 1e-12
+    assert res.shortfall[0] == pytest.approx(-1.0, abs=1e-6)  # given way by what the row asks
+    assert np.abs(res.shortfall[1:]).max() <= 1e-5  # the rest exact
+
+
+def test_rows_the_box_cannot_meet_are_violated_by_the_least_amount():
+    B, nu = _problem(7)
+    bound = 2.0 * min_feasible_bound(B, nu)
+    k = B.shape[1]
+    G = np.zeros((1, k))
+    G[0, 0] = 1.0  # u_0 <= -bound - 1: impossible within the box
+    h = np.array([-bound - 1.0])
+    res = QPAllocator(4, k).solve(B, nu, -bound, bound, G=G, h=h)
+    assert not res.feasible
+    assert np.abs(res.u).max() <= bound + 1e-12  # the box still holds
+    assert res.u[0] == pytest.approx(-bound, abs=1e-6)  # as far as the box allows
+    assert res.inequality_violation == pytest.approx(1.0, abs=1e-5)
+
+
+def test_a_feasible_problem_is_not_relaxed():
+    B, nu = _problem(3)
+    bound = 1.5 * min_feasible_bound(B, nu)
+    res = QPAllocator(4, B.shape[1]).solve(B, nu, -bound, bound)
+    assert res.status == "optimal" and res.feasible and res.shortfall is None
