@@ -53,6 +53,22 @@ for env_id in ("EnergeticSwarm-v0", "EnergeticSwarmPointMass-v0"):
         obs, reward, term, trunc, info = env.step(np.zeros(env.action_space.shape))
     assert np.isfinite(obs).all() and np.isfinite(reward) and not term
     env.close()
+# every subcommand's help, and tiny real commands, from the installed wheel
+import contextlib, io
+from swarm_env.cli import build_parser, main
+sub = next(a for a in build_parser()._actions if type(a).__name__ == "_SubParsersAction")
+for name in sub.choices:
+    with contextlib.redirect_stdout(io.StringIO()):
+        try:
+            main([name, "--help"])
+        except SystemExit as exc:
+            assert exc.code == 0, (name, exc.code)
+    assert name
+with contextlib.redirect_stdout(io.StringIO()):
+    assert main(["envelope-check", "--T", "10", "--J", "12", "--u-max", "17", "--json"]) == 0
+    out = str(here.parent / "reg")
+    assert main(["run", "regulation", "--duration", "1", "--out", out, "--quiet"]) == 0
+    assert (here.parent / "reg" / "metrics.json").is_file()
 print("ok")
 """
 
@@ -85,6 +101,19 @@ def _install_and_smoke(wheel: Path, tmp_path: Path) -> None:
         text=True,
     )
     assert out.stdout.strip().endswith("ok")
+
+
+def test_every_subpackage_is_in_the_wheel_list():
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+
+    listed = set(
+        tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    )
+    found = {
+        ".".join(p.parent.relative_to(ROOT).parts)
+        for p in (ROOT / "swarm_env").rglob("__init__.py")
+    }
+    assert found <= listed, f"missing from pyproject.toml's packages: {sorted(found - listed)}"
 
 
 def _wheel_names(wheel: Path) -> set[str]:
