@@ -230,7 +230,10 @@ def build_parser() -> argparse.ArgumentParser:
     seeds = sub.add_parser(
         "seeds", help="run a scenario over a seed range (resumable) and summarise the metrics"
     )
-    seeds.add_argument("scenario", choices=("wmr-circle",))
+    seeds.add_argument(
+        "scenario", choices=("wmr-circle", "point-mass"),
+        help="the robot run, or its task on the swarm model alone (large M)",
+    )  # fmt: skip
     seeds.add_argument("--seeds", default="0-99", help="e.g. 0-99 or 0-9,20 (default 0-99)")
     seeds.add_argument("--out", required=True, help="sweep folder (created; resumes if present)")
     seeds.add_argument("--duration", type=_positive_float, default=None, help="simulated seconds")

@@ -39,13 +39,15 @@ __all__ = [
     "summarize",
 ]
 
-SCENARIOS = ("wmr-circle",)
+SCENARIOS = ("wmr-circle", "point-mass")
 
 #: Metrics of a seed row and whether a larger value is worse (True) or better (False).
 METRICS: dict[str, bool] = {
     "center_rmse_steady": True,
     "temperature_steady_error": True,
     "potential_steady_error": True,
+    "potential_steady_error_relative": True,
+    "min_member_distance": False,
     "robot_tracking_rmse": True,
     "robot_tracking_max": True,
     "min_robot_distance": False,
@@ -118,10 +120,14 @@ def _wmr_config(params: dict[str, Any]):
 
 def run_seed_job(params: dict[str, Any]) -> dict[str, Any]:
     """One seed of a sweep (top-level, so worker processes can unpickle it)."""
-    from swarm_env.studies.wmr_circle import run_wmr_circle
+    if params.get("scenario") == "point-mass":
+        from swarm_env.studies.point_mass import run_point_mass
 
-    result = run_wmr_circle(_wmr_config(params), None, video=None)
-    m = result.metrics
+        m = run_point_mass(_wmr_config(params))
+    else:
+        from swarm_env.studies.wmr_circle import run_wmr_circle
+
+        m = run_wmr_circle(_wmr_config(params), None, video=None).metrics
     row = {key: m.get(key) for key in METRICS}
     row["allocation_status_counts"] = m.get("allocation_status_counts")
     return row
@@ -203,7 +209,9 @@ def run_seeds(
 
     Parameters
     ----------
-    scenario : {"wmr-circle"}
+    scenario : {"wmr-circle", "point-mass"}
+        The robot run, or its task on the swarm model alone
+        (:func:`~swarm_env.studies.point_mass.run_point_mass`).
     seeds : list of int
     out_dir : path
         Sweep folder (``results/`` per seed, then ``seeds.csv``, ``summary.*``).

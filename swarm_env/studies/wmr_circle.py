@@ -86,6 +86,7 @@ def wmr_metrics(series: dict[str, np.ndarray], config: WmrConfig, body_radius: f
         safety_steps=int(np.sum(series["safety_rows"] > 0)),
         model_temperature_steady_error=model["temperature_steady_error"],
         model_potential_steady_error=model["potential_steady_error"],
+        potential_steady_error_relative=m["potential_steady_error"] / config.potential_target,
         robot_tracking_rmse=float(np.sqrt(np.mean(track[half] ** 2))),
         robot_tracking_max=float(np.max(track[half])),
         min_robot_distance=float(np.min(dist)),
