@@ -19,6 +19,8 @@ import scipy.sparse as sp
 from swarm_env.allocation.active_set import active_set, block, ratio_test, worst_multiplier
 from swarm_env.allocation.lp import least_violation, min_residual_lp
 from swarm_env.allocation.osqp_problem import OSQP_INF, PRIMAL_INFEASIBLE, SOLVED
+from swarm_env.allocation.pinv import residual
+from swarm_env.allocation.result import AllocationResult
 
 _ACCEPTED = (
     SOLVED,
@@ -26,7 +28,7 @@ _ACCEPTED = (
     osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
 )
 
-__all__ = ["prioritised_solve", "relaxed_rows_solve", "wls_active_set"]
+__all__ = ["prioritised_solve", "relaxed_result", "relaxed_rows_solve", "wls_active_set"]
 
 
 def wls_active_set(
@@ -143,7 +145,8 @@ def prioritised_solve(
 
     Returns
     -------
-    (u, iterations, t), or None when HiGHS failed.
+    (u, iterations, converged), or None when HiGHS failed; ``converged`` is the
+    active-set method's own flag (False: the iteration limit was hit).
     """
     iters = 0
     lv = least_violation(G, h, lo, hi)
@@ -158,11 +161,11 @@ def prioritised_solve(
         if lp is not None:
             iters += lp[2]
             if lp[0] <= tol:
-                u, _, it = _augmented(B, nu, w, v, top, lo, hi, G, h_eff, lp[1])
-                return u, iters + it, t
+                u, converged, it = _augmented(B, nu, w, v, top, lo, hi, G, h_eff, lp[1])
+                return u, iters + it, converged
     none = np.zeros(B.shape[0], dtype=bool)
-    u, _, it = _augmented(B, nu, w, v, none, lo, hi, G, h_eff, u_rows)
-    return u, iters + it, t
+    u, converged, it = _augmented(B, nu, w, v, none, lo, hi, G, h_eff, u_rows)
+    return u, iters + it, converged
 
 
 def relaxed_rows_solve(
@@ -252,3 +255,17 @@ def _solve_sparse(weights, blocks, lower, upper):
     if not np.isfinite(x).all():
         return None
     return x, int(res.info.iter), res.info.status_val
+
+
+def relaxed_result(B, nu, u, tol, iters, rows, box_ok) -> AllocationResult:
+    """A relaxed answer: ``"overridden"`` if the box alone allowed B u = nu, else not."""
+    r = residual(B, u, nu)
+    viol = row_tol = 0.0
+    if rows is not None:
+        viol = max(0.0, float(np.max(rows[0] @ u - rows[1])))
+        row_tol = 1e-9 * max(1.0, float(np.max(np.abs(rows[1]))))
+    status = "overridden" if (rows is not None and box_ok) else "infeasible"
+    ok = r <= tol and viol <= row_tol
+    if ok:  # the solvers disagree: do not claim a conflict
+        status = "solver_inaccurate"
+    return AllocationResult(u, status, r, iters, "wls", ok, viol, shortfall=B @ u - nu)

@@ -16,7 +16,12 @@ from swarm_env.allocation.checks import (
     replace_violation,
 )
 from swarm_env.allocation.dual import dual_solve, relaxed_solve
-from swarm_env.allocation.fallback import prioritised_solve, relaxed_rows_solve, wls_active_set
+from swarm_env.allocation.fallback import (
+    prioritised_solve,
+    relaxed_result,
+    relaxed_rows_solve,
+    wls_active_set,
+)
 from swarm_env.allocation.lp import farkas_residual_bound, min_residual_lp
 from swarm_env.allocation.osqp_problem import PRIMAL_INFEASIBLE, SOLVED, OsqpProblem
 from swarm_env.allocation.pinv import pinv_solve, residual, tolerance, within
@@ -93,11 +98,9 @@ class QPAllocator:
 
     Notes
     -----
-    OSQP problems are set up lazily, at the first call that needs one, with that call's
-    ``B``; one problem per number of row slots (rows are padded to a power of two).
-    Copies and pickles of an allocator drop the OSQP problems (they are rebuilt when
-    needed); since answers are exact solutions of the identified active set, a copy
-    returns the same forces.  Not thread-safe.
+    OSQP problems are set up at the first call that needs one (one per number of row
+    slots, a power of two). Copies and pickles drop them (rebuilt when needed); answers
+    are exact solutions of their active set, so a copy returns the same forces.
     """
 
     def __init__(
@@ -296,11 +299,19 @@ class QPAllocator:
         exact = self._exact(B, nu, lo, hi, at_lo, at_hi, rows, act, tol)
         if exact is not None:
             return self._optimal(*exact[:2], iters, method, exact[2], rows)
-        return self._optimal(u, residual(B, u, nu), iters, method, (at_lo, at_hi, act), rows)
+        # the solver stopped but its answer failed the KKT check: say so
+        self._ws = None
+        viol = 0.0 if rows is None else max(0.0, float(np.max(rows[0] @ u - rows[1])))
+        r = residual(B, u, nu)
+        return AllocationResult(u, "solver_inaccurate", r, iters, method, r <= tol, viol)
 
     def _exact(self, B, nu, lo, hi, at_lo, at_hi, rows, act, tol):
-        """``(u, residual, working set)`` if the working set is optimal, else None."""
+        """``(u, residual, working set)`` if the working set is optimal, else None (rows
+        of ``B`` that vanish, with their target within ``tol``, are left out of the check)."""
         G, h = (None, None) if rows is None else rows
+        _, zero = self._row_scale(B)
+        if zero.any() and np.abs(nu[zero]).max() <= tol:
+            B, nu = B[~zero], nu[~zero]
         out = working_set_solution(B, nu, self.weights, lo, hi, at_lo, at_hi, tol, G, h, act)
         return None if out is None else (out[0], out[1], (at_lo, at_hi, act))
 
@@ -542,19 +553,6 @@ class QPAllocator:
             return self._from_point(u, B, nu, iters, "active_set", lo, hi, None)
         return AllocationResult(u, "solver_inaccurate", r, iters, "active_set", r <= tol)
 
-    def _relaxed(self, B, nu, u, tol, iters, rows, box_ok) -> AllocationResult:
-        """A relaxed answer: ``"overridden"`` if the box alone allowed B u = nu, else not."""
-        r = residual(B, u, nu)
-        viol = row_tol = 0.0
-        if rows is not None:
-            viol = max(0.0, float(np.max(rows[0] @ u - rows[1])))
-            row_tol = 1e-9 * max(1.0, float(np.max(np.abs(rows[1]))))
-        status = "overridden" if (rows is not None and box_ok) else "infeasible"
-        ok = r <= tol and viol <= row_tol
-        if ok:  # the solvers disagree: do not claim a conflict
-            status = "solver_inaccurate"
-        return AllocationResult(u, status, r, iters, "wls", ok, viol, shortfall=B @ u - nu)
-
     def _fallback(
         self, B, nu, lo, hi, u_p, tol, iters, rows, *, box_ok: bool = False
     ) -> AllocationResult:
@@ -566,18 +564,21 @@ class QPAllocator:
             )
             if relaxed is not None:
                 u, self._fb_y, it = relaxed
-                return self._relaxed(B, nu, np.clip(u, lo, hi), tol, iters + it, None, False)
+                return relaxed_result(B, nu, np.clip(u, lo, hi), tol, iters + it, None, False)
             self._fb_y = None
         else:
             G, h = rows
             out = relaxed_rows_solve(B, nu, self.weights, self._fb_v, self.priorities, lo, hi, G, h)
-            if out is None:
+            if out is not None:
+                out = (*out, True)
+            else:
                 row_tol = 1e-9 * max(1.0, float(np.max(np.abs(h))))
                 out = prioritised_solve(
                     B, nu, self.weights, self._fb_v, self.priorities, lo, hi, G, h, tol, row_tol
                 )
             if out is not None:
-                return self._relaxed(B, nu, out[0], tol, iters + out[1], rows, box_ok)
+                result = relaxed_result(B, nu, out[0], tol, iters + out[1], rows, box_ok)
+                return result if out[2] else replace_status(result, "solver_inaccurate")
         # Warm start from the previous fallback answer: in a saturated stretch of a
         # rollout the active bounds barely change, so a few iterations suffice.
         u0 = u_p if self._fb_u is None else self._fb_u
