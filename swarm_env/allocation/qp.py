@@ -144,7 +144,6 @@ class QPAllocator:
         self._y: np.ndarray | None = None  # dual multipliers of B's rows (warm start)
         self._fb_y: np.ndarray | None = None  # the same for the relaxed problem
 
-    # ----------------------------------------------------------------- copies
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["_problems"] = {}  # compiled OSQP solvers: rebuilt on demand
