@@ -181,6 +181,11 @@ class SwarmEnvBase(gym.Env):
     def _bound_at(self, t: float) -> float | None:
         return None if self.task.bounds is None else self.task.bounds(t)
 
+    def _closest(self, plant: PlantStep | None) -> float:
+        """Closest pair (m) that ends an episode below ``collision_distance``: the
+        members' (the robot env overrides it with its robots')."""
+        return self._min_dist
+
     def _observe(self) -> np.ndarray:
         """Observation at the current state (layout: :mod:`swarm_env.envs.observation`)."""
         ev, ref = self._ev, self._ref
@@ -374,7 +379,7 @@ class SwarmEnvBase(gym.Env):
             terms["center"] = -w["center"] * self._e2
             terms["temperature"] = -w["temperature"] * (out.temperature - t_des) ** 2
             terms["potential"] = -w["potential"] * ((out.potential - j_des) / j_des) ** 2
-            if self._min_dist < self.collision_distance:
+            if self._closest(plant) < self.collision_distance:
                 reason = "collision"
             else:
                 far = self._x - self._ref.center

@@ -262,12 +262,7 @@ class EnergeticSwarmEnv(SwarmEnvBase):
         self._stepped = True
         tick = loop.tick()
         rec = tick.step
-        pos = tick.robot_positions
-        diff = pos[:, :, None, :] - pos[:, None, :, :]
-        d = np.sqrt(np.einsum("sijk,sijk->sij", diff, diff))
-        n = pos.shape[1]
-        d[:, np.arange(n), np.arange(n)] = np.inf
-        closest = float(d.min())
+        closest = tick.closest  # the robots' closest pair after every physics step
         extra = {
             "robot_tracking_error": float(tick.tracking_errors.max()),
             "robot_min_distance": closest,
@@ -279,6 +274,11 @@ class EnergeticSwarmEnv(SwarmEnvBase):
         return PlantStep(
             rec.u, rec.control.nu, rec.allocation, rec.bound, rec.evaluation.effectiveness, extra
         )
+
+    def _closest(self, plant: PlantStep | None) -> float:
+        """The robots' closest pair over the tick (every tracker step): a robot
+        collision ends the episode, whatever the swarm model's members do."""
+        return self._min_dist if plant is None else float(plant.extra["robot_min_distance"])
 
     def _failed_extra(self) -> dict[str, Any]:
         return {

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from swarm_env.core.neighbours import closest_distance
 from swarm_env.core.simulation import StepRecord, SwarmSimulation
 from swarm_env.errors import InvalidValueError
 from swarm_env.robots.tracking import DFLTracker, wheel_command
@@ -187,6 +188,9 @@ class TickRecord:
         The robots' positions after each tracker step.
     window_start : bool
         Whether the model was re-initialised from the robots at this tick's start.
+    closest : float, m
+        The robots' closest pair over the tick: at its start and after every physics
+        step (also between tracker steps when the tracker runs slower than physics).
     """
 
     t: float
@@ -199,6 +203,7 @@ class TickRecord:
     tracking_errors: np.ndarray
     robot_positions: np.ndarray
     window_start: bool
+    closest: float = float("inf")
 
     @property
     def tracking_error(self) -> np.ndarray:
@@ -313,6 +318,8 @@ class TwoLoop:
         robot = self.world.robot
         world, tracker, h_track = self.world, self.tracker, self._h
         slip = self.config.slip
+        closest = closest_distance(state.position)
+        between = self._physics_per_track > 1
         for s in range(steps):
             # xi re-synchronised to the measured forward speed (see DFLTracker.command)
             # xi kept within the traction window of the measured forward speed
@@ -327,13 +334,18 @@ class TwoLoop:
                 tracker.hold(rim, wheels.saturated)
             saturated |= wheels.saturated
             world.drive(wheels.left, wheels.right)
-            world.step(self._physics_per_track)
+            if between:  # check the pairs after every physics step, not only tracked ones
+                for _ in range(self._physics_per_track - 1):
+                    world.step(1)
+                    closest = min(closest, closest_distance(world.positions()))
+            world.step(1 if between else self._physics_per_track)
             current = world.measure()
             positions[s] = current.position
+            closest = min(closest, closest_distance(current.position))
         d = positions - ref_p[1:]
         errors = np.sqrt(np.einsum("snk,snk->sn", d, d))
         self._robot_state = current
         self._phase = (self._phase + 1) % self.config.ticks_per_window
         return TickRecord(
-            rec.t, rec, x0, sim.x, state, current, saturated, errors, positions, start
+            rec.t, rec, x0, sim.x, state, current, saturated, errors, positions, start, closest
         )

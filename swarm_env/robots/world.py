@@ -395,6 +395,12 @@ class RobotWorld:
         heading = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
         return RobotState(a[:, 0:2], heading, a[:, 7:9], a[:, 12].copy())
 
+    def positions(self) -> np.ndarray:
+        """(N, 2) robot positions, m: one call per robot (for checks between tracker steps)."""
+        cid = self._cid()
+        pose = p.getBasePositionAndOrientation
+        return np.array([pose(body, physicsClientId=cid)[0][:2] for body in self._bodies])
+
     def step(self, n: int = 1) -> None:
         """Advance the simulation by ``n`` physics steps of ``1 / physics_hz`` seconds.
 

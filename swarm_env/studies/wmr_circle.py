@@ -33,15 +33,6 @@ __all__ = ["VIDEO_FORMATS", "run_wmr_circle", "wmr_metrics"]
 VIDEO_FORMATS = ("mp4", "gif")
 
 
-def _pair_min(positions: np.ndarray) -> np.ndarray:
-    """Smallest pair distance per leading index of (..., N, 2) positions."""
-    diff = positions[..., :, None, :] - positions[..., None, :, :]
-    d = np.sqrt(np.einsum("...ijk,...ijk->...ij", diff, diff))
-    n = positions.shape[-2]
-    d[..., np.arange(n), np.arange(n)] = np.inf
-    return d.min(axis=(-1, -2))
-
-
 def wmr_metrics(series: dict[str, np.ndarray], config: WmrConfig, body_radius: float) -> dict:
     """Metrics of a ``wmr-circle`` series (see ``docs/robots.md`` for each key).
 
@@ -268,8 +259,7 @@ def _record(rec: Recorder, tick, model, config: WmrConfig) -> dict[str, Any]:
     robots = tick.robots
     out = model.outputs(robots.position, robots.velocity)
     model_out = step.evaluation.outputs
-    pos = np.concatenate([robots.position[None], tick.robot_positions])
-    closest = float(_pair_min(pos).min())
+    closest = tick.closest  # every physics step of the tick
     rec.add(
         t=step.t,
         temperature=model_out.temperature,
