@@ -3,13 +3,13 @@
     energetic-swarm run regulation --out DIR      # Fig. 2
     energetic-swarm run wmr-circle --out DIR      # Figs. 3-4 with PyBullet robots and video
     energetic-swarm seeds wmr-circle --seeds 0-99 --out DIR   # distribution over seeds
-    energetic-swarm bench [allocation|model|robots|env|envelope|all]
+    energetic-swarm seeds point-mass --members 300 --seeds 0-9 --out DIR
+    energetic-swarm bench [allocation|model|robots|env|envelope|scale|all]
     energetic-swarm envelope | envelope-check             # Fig. 1, fits (37)/(40)
     energetic-swarm train | compare | grid | sbs-video    # RL baselines
 
-Each subcommand lives in the module that owns the work (``envelope_cli``,
-``agents.cli``); those register their own parsers and import heavy libraries only
-when their command runs.
+The envelope and RL subcommands live in ``cli/envelope.py`` and ``cli/rl.py``; they
+register their own parsers and import heavy libraries only when their command runs.
 """
 
 from __future__ import annotations
@@ -24,6 +24,8 @@ from pathlib import Path
 from swarm_env.cli import envelope as envelope_cli
 from swarm_env.cli import rl as agents_cli
 from swarm_env.cli.args import int_at_least, positive_float
+from swarm_env.errors import InvalidValueError
+from swarm_env.validation import integer
 
 __all__ = ["main", "build_parser"]
 
@@ -34,7 +36,33 @@ _positive_float = positive_float
 _members = int_at_least(2, "need at least 2 members, got {val}")
 
 
+#: Options of ``run`` that only the robot scenario reads, with their defaults.
+_WMR_ONLY = {
+    "allocation": "safe", "window": None, "kp": None, "kd": None, "tracker_hz": None,
+    "no_video": False, "video_format": "mp4", "width": 480, "height": 360, "fps": 25,
+    "camera": "follow",
+}  # fmt: skip
+
+
+def _check_run_options(args: argparse.Namespace) -> None:
+    """Refuse options the chosen scenario ignores, and check the video size and rate
+    before any world is built."""
+    if args.scenario == "regulation":
+        given = [k for k, d in _WMR_ONLY.items() if getattr(args, k) != d]
+        if given:
+            names = ", ".join("--" + k.replace("_", "-") for k in given)
+            raise InvalidValueError(
+                f"{names} apply to wmr-circle only (regulation is the point-mass run of "
+                "Fig. 2 with the unbounded pinv allocation and no video)"
+            )
+        return
+    for name, low in (("width", 16), ("height", 16)):
+        integer(f"--{name}", getattr(args, name), low)
+    integer("--fps", args.fps, 1, 60)
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
+    _check_run_options(args)
     if args.scenario == "regulation":
         from swarm_env.scenarios.regulation import RegulationConfig
         from swarm_env.studies.regulation import run_regulation
