@@ -1,8 +1,7 @@
 """Energetic swarm control (sliding modes + control allocation) as a robot simulator.
 
-The pure-numpy layers (``params``, ``swarm``, ``references``, ``control``,
-``allocation``, ``tracking``) import no PyBullet; ``robots`` is the only module
-that talks to the physics engine.
+The numpy layers (``allocation``, ``core``, ``output``) import no PyBullet;
+``robots.world`` is the only module that talks to the physics engine.
 """
 
 from swarm_env import envs as _envs  # noqa: F401  (registers the Gymnasium environments)

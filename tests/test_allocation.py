@@ -654,24 +654,19 @@ def test_inactive_rows_change_nothing() -> None:
 def test_rows_win_and_top_priority_rows_stay_exact() -> None:
     rng = np.random.default_rng(7)
     B = _swarm_B(rng, 6)
-    k = B.shape[1]
     nu = rng.normal(size=N + 2)
     b = 3.0 * min_feasible_bound(B, nu)
-    u_p = allocate(B, nu, method="pinv").u
-    # one row that cuts the pinv answer and every u with B u = nu nearby: the sum of
-    # member 0's force components is capped far below what nu asks of it
-    G = np.zeros((1, k))
-    G[0, :2] = 1.0
-    h = np.array([float(G[0] @ u_p) - 5.0])
+    # a row that conflicts with B u = nu by construction: the centre's first row capped
+    # 0.5 below what nu asks of it (the box alone allows B u = nu: b is 3x its LP bound)
+    G = B[:1].copy()
+    h = np.array([nu[0] - 0.5])
     res = QPAllocator(*B.shape).solve(B, nu, -b, b, G=G, h=h)
+    assert res.status == "overridden"
     assert float(G[0] @ res.u) <= h[0] + 1e-9  # the row holds
-    if res.status == "overridden":
-        err = np.abs(B @ res.u - nu)
-        assert np.max(err[N:]) <= 1e-6  # temperature and potential rows exact
-        assert np.max(err[:N]) > 1e-6  # the centre took the shortfall
-    else:  # the row happened to be compatible with B u = nu: then it is the QP optimum
-        assert res.status == "optimal"
-        _assert_rows_kkt(B, nu, res.u, np.full(k, -b), np.full(k, b), G, h, np.ones(k))
+    err = B @ res.u - nu
+    assert np.max(np.abs(err[N:])) <= 1e-6  # temperature and potential rows exact
+    assert err[0] == pytest.approx(-0.5, abs=1e-6)  # the centre took the shortfall
+    np.testing.assert_allclose(res.shortfall, err, atol=1e-12)
 
 
 def test_box_infeasible_with_rows_is_infeasible_not_overridden() -> None:

@@ -79,7 +79,9 @@ def _imports(name: str, path: Path) -> set[str]:
             # the longest known module the import names
             while target and target not in MODULES:
                 target = target.rpartition(".")[0]
-            if target and target != name and not name.startswith(target + "."):
+            # a module's own parent packages count too (a lazy import back into a parent
+            # package is a cycle); only the root package, which imports nothing, is left out
+            if target and target != name and target != "swarm_env":
                 out.add(target)
     return out
 
@@ -87,15 +89,17 @@ def _imports(name: str, path: Path) -> set[str]:
 GRAPH = {name: _imports(name, path) for name, path in MODULES.items()}
 
 
-def _layer(name: str) -> int:
-    while name not in LAYERS:
+def _layer(name: str) -> int | None:
+    """The layer of a module (its own, or its closest parent package's); None if none."""
+    while name and name not in LAYERS:
         name = name.rpartition(".")[0]
-    return LAYERS[name]
+    return LAYERS.get(name)
 
 
 def test_every_module_has_a_layer():
-    for name in MODULES:
-        assert _layer(name) >= 0
+    missing = sorted(name for name in MODULES if _layer(name) is None)
+    assert not missing, f"modules outside every layer: {missing}"
+    assert _layer("swarm_env_unrelated.module") is None  # the check can fail
 
 
 def test_imports_point_down_only():
@@ -226,27 +230,53 @@ def test_error_classes_are_builtin_catchable():
         assert issubclass(cls, (ValueError, TypeError, RuntimeError, Warning)), cls_name
 
 
+def _matches_message(handler: ast.ExceptHandler) -> list[int]:
+    """Lines in ``handler`` that read its exception's text: ``str(exc)`` in a comparison
+    (``in``, ``==``), ``str(exc).startswith/endswith/find(...)``, or ``exc.args``."""
+    name = handler.name
+    lines = []
+
+    def is_text(node: ast.AST) -> bool:
+        return (
+            isinstance(node, ast.Call)
+            and ast.unparse(node.func) in ("str", "repr")
+            and len(node.args) == 1
+            and ast.unparse(node.args[0]) == name
+        )
+
+    for node in ast.walk(handler):
+        if isinstance(node, ast.Compare):
+            sides = [node.left, *node.comparators]
+            if any(is_text(s) or ast.unparse(s).startswith(f"{name}.args") for s in sides):
+                lines.append(node.lineno)
+        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+            if is_text(node.func.value) and node.func.attr in ("startswith", "endswith", "find"):
+                lines.append(node.lineno)
+        elif isinstance(node, ast.Attribute) and node.attr == "args":
+            if ast.unparse(node.value) == name:
+                lines.append(node.lineno)
+    return sorted(set(lines))
+
+
+def test_message_rule_catches_every_form():
+    caught = [
+        "try: f()\nexcept ValueError as exc:\n    if 'bad' in str(exc): pass",
+        "try: f()\nexcept ValueError as exc:\n    if str(exc).startswith('bad'): pass",
+        "try: f()\nexcept ValueError as exc:\n    if exc.args[0] == 'bad': pass",
+        "try: f()\nexcept ValueError as exc:\n    ok = str(exc) == 'bad'",
+    ]
+    for src in caught:
+        handler = next(n for n in ast.walk(ast.parse(src)) if isinstance(n, ast.ExceptHandler))
+        assert _matches_message(handler), src
+    fine = "try: f()\nexcept ValueError as exc:\n    raise TypeError(f'{exc}') from exc"
+    handler = next(n for n in ast.walk(ast.parse(fine)) if isinstance(n, ast.ExceptHandler))
+    assert not _matches_message(handler)
+
+
 def test_no_code_matches_error_messages():
     offenders = []
     for name, path in MODULES.items():
         for node in ast.walk(ast.parse(path.read_text())):
-            if not isinstance(node, ast.ExceptHandler) or node.name is None:
-                continue
-            for inner in ast.walk(node):
-                # `... in str(exc)`, `str(exc).startswith(...)`, `exc.args[0] == ...`
-                if (
-                    isinstance(inner, ast.Call)
-                    and ast.unparse(inner.func) == "str"
-                    and len(inner.args) == 1
-                    and ast.unparse(inner.args[0]) == node.name
-                ):
-                    parent_is_format = False
-                    for outer in ast.walk(node):
-                        if isinstance(outer, ast.FormattedValue) and inner in ast.walk(outer):
-                            parent_is_format = True
-                    compared = any(
-                        isinstance(c, ast.Compare) and inner in ast.walk(c) for c in ast.walk(node)
-                    )
-                    if compared and not parent_is_format:
-                        offenders.append(f"{name}:{inner.lineno}")
+            if isinstance(node, ast.ExceptHandler) and node.name is not None:
+                offenders += [f"{name}:{line}" for line in _matches_message(node)]
     assert not offenders, offenders

@@ -15,7 +15,6 @@ register their own parsers and import heavy libraries only when their command ru
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import sys
 from collections.abc import Sequence
@@ -23,7 +22,7 @@ from pathlib import Path
 
 from swarm_env.cli import envelope as envelope_cli
 from swarm_env.cli import rl as agents_cli
-from swarm_env.cli.args import int_at_least, positive_float
+from swarm_env.cli.args import benchmarks_module, int_at_least, positive_float
 from swarm_env.errors import InvalidValueError
 from swarm_env.validation import integer
 
@@ -204,24 +203,8 @@ def _add_loop_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _benchmarks_module():
-    """``benchmarks.run`` of the checkout this package was installed from (not installed)."""
-    try:
-        return importlib.import_module("benchmarks.run")
-    except ImportError:
-        pass
-    for root in (Path.cwd(), Path(__file__).resolve().parents[2]):
-        if (root / "benchmarks" / "run.py").is_file():
-            sys.path.insert(0, str(root))
-            return importlib.import_module("benchmarks.run")
-    raise FileNotFoundError(
-        "the benchmarks ship with the source checkout, not the installed package: run "
-        "`energetic-swarm bench` (or `python -m benchmarks`) from a clone of the repository"
-    )
-
-
 def _cmd_bench(args: argparse.Namespace) -> int:
-    run_benchmarks = _benchmarks_module().run_benchmarks
+    run_benchmarks = benchmarks_module().run_benchmarks
 
     print(run_benchmarks(args.what, quick=args.quick))
     return 0

@@ -36,3 +36,23 @@ def int_at_least(minimum: int, message: str | None = None) -> Callable[[str], in
 
 #: An argparse type: a number > 0.
 positive_float = arg_type(_positive_float)
+
+
+def benchmarks_module():
+    """``benchmarks.run`` when the checkout's ``benchmarks/`` is importable (``python -m
+    benchmarks`` from a clone puts it on the path); the benchmarks are not installed.
+
+    Raises
+    ------
+    FileNotFoundError
+        Outside a checkout, saying what to run instead.
+    """
+    import importlib
+
+    try:
+        return importlib.import_module("benchmarks.run")
+    except ImportError:
+        raise FileNotFoundError(
+            "the benchmarks ship with the source checkout, not the installed package: run "
+            "`python -m benchmarks ...` from the root of a clone of the repository"
+        ) from None

@@ -20,7 +20,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from swarm_env.cli.args import int_at_least, positive_float
+from swarm_env.cli.args import benchmarks_module, int_at_least, positive_float
 from swarm_env.errors import InvalidValueError
 
 __all__ = ["register"]
@@ -153,9 +153,8 @@ def _print_summary(s: dict[str, Any], tracking: bool) -> None:
 
 def _bench_module():
     """``benchmarks.envelope`` of the source checkout (the benchmarks are not installed)."""
-    from swarm_env.cli import _benchmarks_module
 
-    _benchmarks_module()  # puts the checkout on sys.path, or says why it cannot
+    benchmarks_module()  # importable from a checkout, or says why not
     return importlib.import_module("benchmarks.envelope")
 
 

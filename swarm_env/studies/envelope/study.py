@@ -291,7 +291,7 @@ def run_envelope(
     files = {"json": out / "envelope.json", "csv": out / "envelope.csv"}
     _write_csv(files["csv"], summary["points"], REGULATION_COLUMNS)
     if plot and "fit" in summary:
-        from swarm_env.studies.envelope import plots  # matplotlib only when plotting
+        import swarm_env.studies.envelope.plots as plots  # matplotlib only when plotting
 
         files["png"] = plots.plot_envelope(summary, out / "envelope.png")
         files["surface"] = plots.plot_surface(summary, out / "envelope-surface.png")
@@ -334,7 +334,7 @@ def run_tracking_envelope(
     files = {"json": out / "tracking.json", "csv": out / "tracking.csv"}
     _write_csv(files["csv"], summary["points"], TRACKING_COLUMNS)
     if plot and "fit" in summary:
-        from swarm_env.studies.envelope import plots  # matplotlib only when plotting
+        import swarm_env.studies.envelope.plots as plots  # matplotlib only when plotting
 
         files["png"] = plots.plot_tracking(summary, out / "tracking.png")
     summary["files"] = {k: str(v) for k, v in files.items()}
