@@ -12,7 +12,6 @@ import pytest
 import swarm_env
 from swarm_env.core.safety import SafetyConfig
 from swarm_env.envs.robot_env import EnergeticSwarmEnv
-from swarm_env.robots.world import display_available
 
 
 def _steps(env, n, seed=0):
@@ -166,8 +165,8 @@ def test_expert_keeps_robots_apart_and_tracking_honest_for_two_seconds():
         env.close()
 
 
-@pytest.mark.skipif(display_available(), reason="a display is available: the GUI would open")
 def test_human_mode_without_a_display_is_a_clear_error_not_a_crash(monkeypatch):
+    # DISPLAY removed: the env must say so even where a display exists (CI's Xvfb)
     from swarm_env.errors import DisplayUnavailableError
 
     monkeypatch.delenv("DISPLAY", raising=False)

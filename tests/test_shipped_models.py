@@ -48,13 +48,14 @@ def test_models_are_small_and_carry_their_training_metadata():
 
 @pytest.mark.slow
 def test_pure_policy_meets_its_target(paired):
-    """No expert at run time: center RMSE <= 1.5x, T and J errors <= 2x the expert's
+    """No expert at run time: held near what it measures (0.998x center, 1.08x T, 1.01x
+    J on seeds 100-119): center RMSE <= 1.05x, T and J errors <= 1.3x the expert's
     (means over the paired episodes), no termination."""
     expert, model = paired["expert"], paired[str(VIRTUAL)]
     assert not any(r.metrics["terminated"] for r in model)
-    assert _mean(model, "center_rmse") <= 1.5 * _mean(expert, "center_rmse")
-    assert _mean(model, "temperature_error") <= 2.0 * _mean(expert, "temperature_error")
-    assert _mean(model, "potential_error") <= 2.0 * _mean(expert, "potential_error")
+    assert _mean(model, "center_rmse") <= 1.05 * _mean(expert, "center_rmse")
+    assert _mean(model, "temperature_error") <= 1.3 * _mean(expert, "temperature_error")
+    assert _mean(model, "potential_error") <= 1.3 * _mean(expert, "potential_error")
 
 
 @pytest.mark.slow

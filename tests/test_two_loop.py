@@ -136,10 +136,15 @@ def test_the_gains_set_how_fast_a_robot_closes_an_offset():
 def test_the_gains_change_the_two_loop_tracking_error():
     # The inner loop acts: different gains give different robot paths and errors (with
     # one-tick windows and a 60 Hz tracker the first build's runs were bit-identical).
-    soft = np.array([t.tracking_errors for _, t in _run(30, kp=4.0, kd=4.0)])
-    stiff = np.array([t.tracking_errors for _, t in _run(30, kp=100.0, kd=20.0)])
+    soft = np.array([t.tracking_errors for _, t in _run(120, kp=4.0, kd=4.0)])
+    stiff = np.array([t.tracking_errors for _, t in _run(120, kp=100.0, kd=20.0)])
     assert not np.allclose(soft, stiff, rtol=1e-3, atol=0.0)
     assert soft.min() > 0 and stiff.min() > 0
+    # and in the direction the gains set: the stiffer law tracks closer (over 2 s: RMSE
+    # 0.75 against 0.80 mm, worst 6.4 against 7.4 mm; the traction window and the window
+    # re-initialisation bound what any gain can do)
+    assert np.sqrt(np.mean(stiff**2)) < 0.97 * np.sqrt(np.mean(soft**2))
+    assert stiff.max() < 0.95 * soft.max()
 
 
 def test_same_seed_same_ticks():

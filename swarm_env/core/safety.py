@@ -51,6 +51,7 @@ __all__ = [
     "barrier_margin",
     "barrier_rows",
     "free_acceleration",
+    "speed_rows",
     "traction_rows",
 ]
 
@@ -83,6 +84,15 @@ class SafetyConfig:
         limit; members slower than 0.3 m/s are exempt (their direction is not defined).
     turn_coupling : float
         See ``forward`` (>= 0).
+    speed : float or None
+        Limit, m/s, on every member's speed, held by a barrier on ``h = speed^2 - |v|^2``:
+        ``h' >= -speed_rate h``, i.e. ``t . a <= speed_rate (speed^2 - |v|^2) / (2 |v|)``
+        along the direction of motion ``t`` (one row per member, kept only where the
+        acceleration box can reach it). A robot whose member outruns its wheels falls
+        behind its path, and the barrier's distance no longer covers it. None for no
+        limit.
+    speed_rate : float
+        ``speed_rate`` > 0, 1/s, of the speed barrier.
 
     Raises
     ------
@@ -96,6 +106,8 @@ class SafetyConfig:
     acceleration: float | None = None
     forward: float | None = None
     turn_coupling: float = 0.7
+    speed: float | None = None
+    speed_rate: float = 6.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "distance", positive_float("distance", self.distance))
@@ -103,7 +115,8 @@ class SafetyConfig:
         if self.approach_rate is not None:
             rate1 = positive_float("approach_rate", self.approach_rate)
             object.__setattr__(self, "approach_rate", rate1)
-        for name in ("acceleration", "forward"):
+        object.__setattr__(self, "speed_rate", positive_float("speed_rate", self.speed_rate))
+        for name in ("acceleration", "forward", "speed"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, positive_float(name, getattr(self, name)))
         coupling = positive_float("turn_coupling", self.turn_coupling, allow_zero=True)
@@ -322,4 +335,49 @@ def traction_rows(
         shape=(members.size, m * n),
     )
     h = config.forward - np.einsum("pk,pk->p", dirs, a_free[members])
+    return G, h
+
+
+def speed_rows(
+    v: np.ndarray, a_free: np.ndarray, gain: np.ndarray, config: SafetyConfig, reach: float
+) -> tuple[sp.csr_matrix, np.ndarray] | None:
+    """Rows ``G u <= h`` of the speed barrier ``t . (a_free + g u) <= rate (S^2 - |v|^2) / (2|v|)``.
+
+    Parameters
+    ----------
+    v : (M, n) array, m/s
+    a_free : (M, n) array, m/s^2
+    gain : (M,) array, 1/kg
+    config : SafetyConfig
+        With ``speed`` set.
+    reach : float, m/s^2
+        The largest acceleration per axis the box allows (rows it cannot reach are
+        dropped).
+
+    Returns
+    -------
+    (G, h) with ``G`` (M', M n) sparse (one row per member that can reach its limit),
+    or None.
+    """
+    if config.speed is None:
+        return None
+    m, n = v.shape
+    speed = np.sqrt(np.einsum("ij,ij->i", v, v))
+    limit = np.full(m, np.inf)
+    moving = speed > 0.3
+    limit[moving] = (
+        config.speed_rate * (config.speed**2 - speed[moving] ** 2) / (2.0 * speed[moving])
+    )
+    # t . a <= |t|_1 reach: rows with a larger limit cannot bind
+    t = np.zeros_like(v)
+    t[moving] = v[moving] / speed[moving, None]
+    keep = np.flatnonzero(moving & (np.abs(t).sum(axis=1) * reach > limit))
+    if keep.size == 0:
+        return None
+    cols = keep[:, None] * n + np.arange(n)
+    G = sp.csr_matrix(
+        ((gain[keep][:, None] * t[keep]).ravel(), cols.ravel(), np.arange(keep.size + 1) * n),
+        shape=(keep.size, m * n),
+    )
+    h = limit[keep] - np.einsum("pk,pk->p", t[keep], a_free[keep])
     return G, h

@@ -27,6 +27,7 @@ from swarm_env.core.safety import (
     acceleration_bounds,
     barrier_rows,
     free_acceleration,
+    speed_rows,
     traction_rows,
 )
 from swarm_env.core.sliding import ControlOutput, SlidingController
@@ -246,7 +247,11 @@ class SwarmSimulation:
         found = barrier_rows(self.x, self.v, a_free, model.gain, cfg, lo, hi)
         pairs = 0 if found is None else found[0].shape[0]
         traction = traction_rows(self.v, a_free, model.gain, cfg)
-        blocks = [b[:2] for b in (found, traction) if b is not None]
+        reach = cfg.acceleration if cfg.acceleration is not None else np.inf
+        if not np.isfinite(reach):  # the box's largest acceleration per axis
+            reach = float(np.max(np.abs(a_free)) + model.gain.max() * limit)
+        speed = speed_rows(self.v, a_free, model.gain, cfg, reach)
+        blocks = [b[:2] for b in (found, traction, speed) if b is not None]
         if not blocks:
             return self._qp.solve(ev.effectiveness, nu, lo, hi), 0
         G = sp.vstack([b[0] for b in blocks], format="csr")

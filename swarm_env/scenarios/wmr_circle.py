@@ -54,8 +54,9 @@ BASE_START_RADIUS = 3.0
 #: grip: 5.9 m/s^2 of forward acceleration when driving straight, 0.7 m/s^2 less per m/s^2
 #: of turning). Chosen on seeds 1000-1099 (``docs/robots.md``).
 DEFAULT_SAFETY = SafetyConfig(
-    distance=0.6, rate=3.0, approach_rate=8.0, acceleration=10.0, forward=6.0, turn_coupling=0.7
-)
+    distance=0.6, rate=3.0, approach_rate=8.0, acceleration=10.0, forward=6.0, turn_coupling=0.7,
+    speed=8.0,
+)  # fmt: skip
 
 
 def safety_option(safety: object) -> SafetyConfig | None:
