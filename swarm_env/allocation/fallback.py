@@ -17,6 +17,7 @@ import osqp
 import scipy.sparse as sp
 
 from swarm_env.allocation.active_set import active_set, block, ratio_test, worst_multiplier
+from swarm_env.allocation.dual import LEXICOGRAPHIC_WEIGHT
 from swarm_env.allocation.lp import least_violation, min_residual_lp
 from swarm_env.allocation.osqp_problem import OSQP_INF, PRIMAL_INFEASIBLE, SOLVED
 from swarm_env.allocation.pinv import residual
@@ -217,9 +218,12 @@ def _relaxed_qp(B, nu, w, v, lo, hi, G, h, hard, soft_rows):
     r = G.shape[0]
     soft = ~hard
     s = int(soft.sum())
-    top = float(v.max())
+    # with the top rows hard the others need only outweigh the effort (as in the dual's
+    # LEXICOGRAPHIC_WEIGHT): a narrow weight range, so OSQP's polish finds the active set
+    vs = np.full(s, LEXICOGRAPHIC_WEIGHT * float(w.max())) if hard.any() else v[soft]
+    top = float(vs.max())
     Bs, Bh, Gs = sp.csr_matrix(B[soft]), sp.csr_matrix(B[hard]), sp.csr_matrix(G)
-    weights = [w / top, v[soft] / top]
+    weights = [w / top, vs / top]
     blocks = [[Bs, -sp.identity(s)], [sp.identity(k), None], [Gs, None]]
     lower = [nu[soft], np.maximum(lo, -OSQP_INF), np.full(r, -OSQP_INF)]
     upper = [nu[soft], np.minimum(hi, OSQP_INF), np.minimum(h, OSQP_INF)]
