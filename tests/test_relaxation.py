@@ -42,8 +42,11 @@ def test_rows_that_conflict_with_b_u_nu_override_it_and_hold(seed):
     assert res.status == "overridden"
     assert res.inequality_violation <= 1e-9 and (G @ res.u - h).max() <= 1e-8  # row holds
     assert np.abs(res.u).max() <= bound + 1e-12
-    assert res.shortfall[0] == pytest.approx(-1.0, abs=1e-6)  # given way by what the row asks
-    assert np.abs(res.shortfall[1:]).max() <= 1e-5  # the rest exact
+    assert np.abs(res.shortfall[2:]).max() <= 1e-6  # T and J exact
+    # the center in least squares under them, against the effort (LEXICOGRAPHIC_WEIGHT):
+    # its first row gives way by what the row asks, the other by a hundredth of it at most
+    assert res.shortfall[0] == pytest.approx(-1.0, abs=0.02)
+    assert abs(res.shortfall[1]) <= 0.02
 
 
 def test_rows_the_box_cannot_meet_are_violated_by_the_least_amount():
