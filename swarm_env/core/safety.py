@@ -92,7 +92,12 @@ class SafetyConfig:
         behind its path, and the barrier's distance no longer covers it. None for no
         limit.
     speed_rate : float
-        ``speed_rate`` > 0, 1/s, of the speed barrier.
+        ``speed_rate`` > 0, 1/s, of the speed barriers.
+    min_speed : float or None
+        Lower limit, m/s, on every member's speed, by the barrier ``h = |v|^2 -
+        min_speed^2``: ``-t . a <= speed_rate (|v|^2 - min_speed^2) / (2 |v|)``. A
+        differential-drive robot cannot follow a member that stops and sets off sideways
+        (the DFL law is singular at zero speed); None for no limit.
 
     Raises
     ------
@@ -108,6 +113,7 @@ class SafetyConfig:
     turn_coupling: float = 0.7
     speed: float | None = None
     speed_rate: float = 6.0
+    min_speed: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "distance", positive_float("distance", self.distance))
@@ -116,7 +122,7 @@ class SafetyConfig:
             rate1 = positive_float("approach_rate", self.approach_rate)
             object.__setattr__(self, "approach_rate", rate1)
         object.__setattr__(self, "speed_rate", positive_float("speed_rate", self.speed_rate))
-        for name in ("acceleration", "forward", "speed"):
+        for name in ("acceleration", "forward", "speed", "min_speed"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, positive_float(name, getattr(self, name)))
         coupling = positive_float("turn_coupling", self.turn_coupling, allow_zero=True)
@@ -341,7 +347,10 @@ def traction_rows(
 def speed_rows(
     v: np.ndarray, a_free: np.ndarray, gain: np.ndarray, config: SafetyConfig, reach: float
 ) -> tuple[sp.csr_matrix, np.ndarray] | None:
-    """Rows ``G u <= h`` of the speed barrier ``t . (a_free + g u) <= rate (S^2 - |v|^2) / (2|v|)``.
+    """Rows ``G u <= h`` of the speed barriers, along each member's direction ``t``:
+
+    ``t . (a_free + g u) <= rate (S^2 - |v|^2) / (2|v|)`` (at most ``S = speed``) and
+    ``-t . (a_free + g u) <= rate (|v|^2 - s^2) / (2|v|)`` (at least ``s = min_speed``).
 
     Parameters
     ----------
@@ -349,35 +358,38 @@ def speed_rows(
     a_free : (M, n) array, m/s^2
     gain : (M,) array, 1/kg
     config : SafetyConfig
-        With ``speed`` set.
     reach : float, m/s^2
         The largest acceleration per axis the box allows (rows it cannot reach are
         dropped).
 
     Returns
     -------
-    (G, h) with ``G`` (M', M n) sparse (one row per member that can reach its limit),
-    or None.
+    (G, h) with ``G`` (r, M n) sparse (a row per member and limit it can reach), or None.
     """
-    if config.speed is None:
-        return None
     m, n = v.shape
     speed = np.sqrt(np.einsum("ij,ij->i", v, v))
-    limit = np.full(m, np.inf)
-    moving = speed > 0.3
-    limit[moving] = (
-        config.speed_rate * (config.speed**2 - speed[moving] ** 2) / (2.0 * speed[moving])
-    )
-    # t . a <= |t|_1 reach: rows with a larger limit cannot bind
+    moving = speed > 1e-9
     t = np.zeros_like(v)
     t[moving] = v[moving] / speed[moving, None]
-    keep = np.flatnonzero(moving & (np.abs(t).sum(axis=1) * reach > limit))
-    if keep.size == 0:
+    rate, sv = config.speed_rate, np.where(moving, speed, 1.0)
+    parts = []
+    if config.speed is not None:
+        parts.append((1.0, rate * (config.speed**2 - speed**2) / (2.0 * sv)))
+    if config.min_speed is not None:
+        parts.append((-1.0, rate * (speed**2 - config.min_speed**2) / (2.0 * sv)))
+    rows, dirs, limits = [], [], []
+    for sign, limit in parts:
+        # sign t . a <= |t|_1 reach: rows with a larger limit cannot bind
+        keep = np.flatnonzero(moving & (np.abs(t).sum(axis=1) * reach > limit))
+        rows.append(keep)
+        dirs.append(sign * t[keep])
+        limits.append(limit[keep])
+    if not parts or sum(r.size for r in rows) == 0:
         return None
+    keep, d, limit = np.concatenate(rows), np.concatenate(dirs), np.concatenate(limits)
     cols = keep[:, None] * n + np.arange(n)
     G = sp.csr_matrix(
-        ((gain[keep][:, None] * t[keep]).ravel(), cols.ravel(), np.arange(keep.size + 1) * n),
+        ((gain[keep][:, None] * d).ravel(), cols.ravel(), np.arange(keep.size + 1) * n),
         shape=(keep.size, m * n),
     )
-    h = limit[keep] - np.einsum("pk,pk->p", t[keep], a_free[keep])
-    return G, h
+    return G, limit - np.einsum("pk,pk->p", d, a_free[keep])

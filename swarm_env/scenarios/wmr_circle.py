@@ -55,7 +55,7 @@ BASE_START_RADIUS = 3.0
 #: of turning). Chosen on seeds 1000-1099 (``docs/robots.md``).
 DEFAULT_SAFETY = SafetyConfig(
     distance=0.6, rate=3.0, approach_rate=8.0, acceleration=10.0, forward=6.0, turn_coupling=0.7,
-    speed=8.0,
+    speed=8.0, min_speed=1.0,
 )  # fmt: skip
 
 
