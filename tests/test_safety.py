@@ -285,3 +285,31 @@ def test_placement_refuses_a_ball_too_small_and_names_the_radius():
         initial_state(40, 2, np.random.default_rng(0), radius=3.0, min_distance=1.0)
     x, _ = initial_state(40, 2, np.random.default_rng(0), radius=need, min_distance=1.0)
     assert x.shape == (40, 2)
+
+
+def test_speed_rows_are_the_speed_barriers_first_order_condition():
+    from swarm_env.core.safety import speed_rows
+
+    rng = np.random.default_rng(5)
+    m = 40
+    v = rng.normal(scale=4.0, size=(m, 2))
+    a_free = rng.normal(scale=2.0, size=(m, 2))
+    gain = rng.uniform(0.5, 2.0, m)
+    cfg = SafetyConfig(speed=6.0, min_speed=1.0, speed_rate=5.0)
+    G, h = speed_rows(v, a_free, gain, cfg, reach=np.inf)
+    assert G.shape == (2 * m, 2 * m)  # both limits of every member (unbounded reach)
+    G = G.toarray()
+    for _ in range(50):
+        u = rng.normal(scale=3.0, size=(m, 2))
+        a = a_free + gain[:, None] * u
+        held = G @ u.ravel() <= h + 1e-9
+        # h_max = S^2 - |v|^2 with h_max' = -2 v.a >= -rate h_max, and the same for
+        # h_min = |v|^2 - s^2: the rows hold exactly when the barriers' conditions do
+        vdot = np.einsum("ij,ij->i", v, a)
+        upper = -2 * vdot >= -cfg.speed_rate * (cfg.speed**2 - (v**2).sum(axis=1)) - 1e-9
+        lower = 2 * vdot >= -cfg.speed_rate * ((v**2).sum(axis=1) - cfg.min_speed**2) - 1e-9
+        np.testing.assert_array_equal(held, np.concatenate([upper, lower]))
+    # with a finite reach only the rows the box can violate are kept
+    few = speed_rows(v, a_free, gain, cfg, reach=2.0)
+    assert few is not None and few[0].shape[0] < 2 * m
+    assert speed_rows(v, a_free, gain, SafetyConfig(), reach=np.inf) is None
