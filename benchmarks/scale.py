@@ -127,18 +127,10 @@ def _robots(num_members: int, warmup: int, ticks: int) -> dict[str, float]:
 
 
 def _point_mass(num_members: int, warmup: int, ticks: int) -> dict[str, float]:
-    from swarm_env.core.model import SwarmModel
-    from swarm_env.core.simulation import SwarmSimulation
-    from swarm_env.core.sliding import SlidingController
-    from swarm_env.scenarios.wmr_circle import WmrConfig
+    from swarm_env.scenarios.wmr_circle import WmrConfig, build_simulation
 
     config = WmrConfig(num_members=num_members)
-    sim = SwarmSimulation(
-        SwarmModel(config.params), config.reference,
-        controller=SlidingController(config.gains), disturbance=config.disturbance,
-        dt=1.0 / config.loop.control_hz, allocation="qp", bounds=config.bounds,
-        safety=config.safety,
-    )  # fmt: skip
+    sim = build_simulation(config)
     sim.reset(*config.initial_state(np.random.default_rng(0)))
     for _ in range(warmup):
         sim.step()

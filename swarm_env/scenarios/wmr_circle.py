@@ -38,7 +38,14 @@ from swarm_env.robots.two_loop import TwoLoop, TwoLoopConfig
 from swarm_env.scenarios.scaling import MemberScale
 from swarm_env.validation import positive_float, positive_int
 
-__all__ = ["BASE_MEMBERS", "DEFAULT_SAFETY", "WmrConfig", "build_two_loop", "safety_option"]
+__all__ = [
+    "BASE_MEMBERS",
+    "DEFAULT_SAFETY",
+    "WmrConfig",
+    "build_simulation",
+    "build_two_loop",
+    "safety_option",
+]
 
 #: The paper's robot count, for which J_des = 30 m^2 and the start ball's 3 m radius are
 #: written; other counts pose the same task per member (:mod:`.scaling`).
@@ -270,9 +277,14 @@ def build_two_loop(config: WmrConfig, world=None) -> TwoLoop:
             f"safety.distance={config.safety.distance} m must exceed the robots' collision "
             f"distance 2 x {world.robot.body_radius} m (plus a margin for tracking errors)"
         )
-    model = SwarmModel(config.params)
-    sim = SwarmSimulation(
-        model,
+    return TwoLoop(build_simulation(config), world, config.loop)
+
+
+def build_simulation(config: WmrConfig) -> SwarmSimulation:
+    """The swarm model's closed loop of ``config`` (sliding laws, bounded and safe
+    allocation, disturbance) at the control rate, not yet reset."""
+    return SwarmSimulation(
+        SwarmModel(config.params),
         config.reference,
         controller=SlidingController(config.gains),
         disturbance=config.disturbance,
@@ -281,4 +293,3 @@ def build_two_loop(config: WmrConfig, world=None) -> TwoLoop:
         bounds=config.bounds,
         safety=config.safety,
     )
-    return TwoLoop(sim, world, config.loop)

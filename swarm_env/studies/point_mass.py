@@ -16,11 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.core.model import SwarmModel
 from swarm_env.core.neighbours import closest_distance
-from swarm_env.core.simulation import SwarmSimulation
-from swarm_env.core.sliding import SlidingController
-from swarm_env.scenarios.wmr_circle import WmrConfig
+from swarm_env.scenarios.wmr_circle import WmrConfig, build_simulation
 
 __all__ = ["run_point_mass"]
 
@@ -37,12 +34,7 @@ def run_point_mass(config: WmrConfig) -> dict[str, Any]:
         ``allocation_status_counts``, ``allocation_infeasible_steps``,
         ``allocation_overridden_steps``, ``realtime_factor``.
     """
-    sim = SwarmSimulation(
-        SwarmModel(config.params), config.reference,
-        controller=SlidingController(config.gains), disturbance=config.disturbance,
-        dt=1.0 / config.loop.control_hz, allocation="qp", bounds=config.bounds,
-        safety=config.safety,
-    )  # fmt: skip
+    sim = build_simulation(config)
     sim.reset(*config.initial_state(np.random.default_rng(config.seed)))
     ticks = int(round(config.duration * config.loop.control_hz))
     t, temp, pot, center, closest, status = [], [], [], [], [], Counter()
