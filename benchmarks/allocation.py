@@ -243,61 +243,52 @@ def format_table(rows: Sequence[dict[str, float | int | str]]) -> str:
         if "safety_safe_us" in row:
             lines.append(
                 f"M={row['M']} safe allocation (pairwise barrier rows, point-mass rollout): "
-                f"{row['safety_rows']:.0f} rows built in {row['safety_rows_us']:.1f} "
-                f"us; QP {row['safety_safe_us']:.1f} us (mean {row['safety_safe_mean_us']:.1f}) "
+                f"{row['safety_rows']:.0f} rows, rows + QP {row['safety_tick_us']:.1f} us a tick;"
+                f" QP {row['safety_safe_us']:.1f} us (mean {row['safety_safe_mean_us']:.1f}) "
                 f"vs {row['safety_plain_us']:.1f} us without rows "
                 f"({row['safety_safe/plain']:.2f}x); {row['safety_statuses']}"
             )
     return "\n".join(lines)
 
 
-def _safety_rollout(M: int, steps: int, seed: int = 0):
-    """Allocation problems of a point-mass regulation rollout with the safe allocation.
+#: Ticks of the safe-allocation rollout before its problems are recorded (2 s).
+WARMUP = 120
 
-    M members in a ball 1 m apart at least, T and J held at their initial values, bounds
-    that the plain QP can meet (below) and barriers at 0.6 m (no acceleration limit:
-    packed at 1 m, a hundred members' pair forces alone exceed the robots' 10 m/s^2);
-    returns the recorded ``(B, nu, lo, hi, G, h, x, v,
-    a_free)`` of every step (``G``, ``h`` None when no row can bind).
+
+def _safety_rollout(M: int, steps: int, warmup: int = WARMUP):
+    """Allocation problems of the ``wmr-circle`` task at ``M`` members on the swarm model,
+    posed per member, with the default safe allocation (barriers, grip and speed rows).
+
+    The rollout runs ``warmup`` ticks first (2 s: past the first tick's set-up, in the
+    bound's transient), then records the ``(B, nu, lo, hi, G, h)`` that the safe
+    allocation solved at each of ``steps`` ticks (rows as it built them, sparse from 64
+    members).
     """
-    from swarm_env.core.model import SwarmModel
-    from swarm_env.core.params import SwarmParams
-    from swarm_env.core.references import Reference
-    from swarm_env.core.safety import (
-        SafetyConfig,
-        barrier_rows,
-        free_acceleration,
-    )
-    from swarm_env.core.simulation import SwarmSimulation, initial_state
+    from swarm_env.scenarios.wmr_circle import WmrConfig, build_simulation
 
-    params = SwarmParams(num_members=M)
-    model = SwarmModel(params)
-    cfg = SafetyConfig(distance=0.6, rate=3.0)
-    rng = np.random.default_rng(seed)
-    x0, v0 = initial_state(M, 2, rng, radius=1.2 * np.sqrt(M), min_distance=1.0)
-    out0 = model.outputs(x0, v0)
-    reference = Reference.regulation(out0.temperature, out0.potential, 2)
-    # bounds at 1.5 times the unbounded allocation's peak force at the start: active at
-    # times, feasible at every M (a hundred members' pairwise attraction needs far more
-    # than the robots' 25 N to hold their spread)
-    probe = SwarmSimulation(model, reference, dt=1 / 60)
-    probe.reset(x0, v0)
-    bound = max(25.0, 1.5 * float(np.max(np.abs(probe.control().u))))
-    sim = SwarmSimulation(model, reference, dt=1 / 60, allocation="qp", bounds=bound, safety=cfg)
-    sim.reset(x0, v0)
-    problems = []
+    sim = build_simulation(WmrConfig(num_members=M))
+    sim.reset(*WmrConfig(num_members=M).initial_state(np.random.default_rng(0)))
+    for _ in range(warmup):
+        sim.step()
+    problems, build = [], []
+    solve = sim._qp.solve
+    rows_fn = sim._safe_allocation
+
+    def record(B, nu, lo, hi, G=None, h=None):
+        problems.append((np.array(B), np.array(nu), lo.copy(), hi.copy(), G, h))
+        return solve(B, nu, lo, hi, G=G, h=h)
+
+    def timed(*args):
+        t0 = time.perf_counter()
+        out = rows_fn(*args)
+        build.append(time.perf_counter() - t0)
+        return out
+
+    sim._qp.solve = record
+    sim._safe_allocation = timed
     for _ in range(steps):
-        rec = sim.control()  # the step's own evaluation and nu, then its integration below
-        ev, nu = rec.evaluation, rec.control.nu
-        a_free = free_acceleration(
-            model.gain, model.damping_rate, params.mass, sim.v, ev.interaction, None
-        )
-        lo, hi = np.full(2 * M, -bound), np.full(2 * M, bound)
-        rows = barrier_rows(sim.x, sim.v, a_free, model.gain, cfg, lo, hi)
-        G, h = (None, None) if rows is None else rows[:2]
-        problems.append((ev.effectiveness, nu, lo, hi, G, h, sim.x.copy(), sim.v.copy(), a_free))
-        sim.advance(rec.u, interaction=ev.interaction)
-    return problems, cfg, model.gain
+        sim.step()
+    return problems, build
 
 
 def bench_safety(
@@ -307,32 +298,27 @@ def bench_safety(
 
     For each ``M``, the problems of a point-mass rollout (:func:`_safety_rollout`) are
     solved by a warm :class:`QPAllocator` with the rows (``safe_us``) and without them
-    (``plain_us``); ``rows_us`` is the cost of
-    building the rows (:func:`swarm_env.core.safety.barrier_rows`), ``rows`` their median
-    number per step. Medians in microseconds.
+    (``plain_us``); ``tick_us`` is the rollout's own cost of a tick's safe allocation
+    (building the rows and solving), ``rows`` their median number per step. Medians in
+    microseconds.
     """
     return [_bench_safety_size(int(M), steps) for M in sizes]
 
 
 def _bench_safety_size(M: int, steps: int) -> dict[str, float | int | str]:
-    from swarm_env.core.safety import barrier_rows
-
-    problems, cfg, gain = _safety_rollout(M, steps)
+    problems, ticks = _safety_rollout(M, steps)
     m, k = problems[0][0].shape
     safe, plain = QPAllocator(m, k), QPAllocator(m, k)
     safe_t, safe_res = _time_calls(
         lambda i: safe.solve(*problems[i][:4], G=problems[i][4], h=problems[i][5]), steps
     )
     plain_t, _ = _time_calls(lambda i: plain.solve(*problems[i][:4]), steps)
-    build_t, _ = _time_calls(
-        lambda i: barrier_rows(*problems[i][6:9], gain, cfg, *problems[i][2:4]), steps
-    )
     counts = Counter(f"{r.status}/{r.method}" for r in safe_res)
     rows = [0 if p[4] is None else p[4].shape[0] for p in problems]
     return {
         "M": M,
         "rows": float(np.median(rows)),
-        "rows_us": float(np.median(build_t)),
+        "tick_us": float(np.median(ticks) * 1e6),
         "plain_us": float(np.median(plain_t)),
         "safe_us": float(np.median(safe_t)),
         "safe_mean_us": float(np.mean(safe_t)),
