@@ -119,40 +119,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _loop_settings(args: argparse.Namespace) -> dict:
-    """The two-loop options given on the command line (only those given)."""
-    names = {"window": "window", "kp": "kp", "kd": "kd", "tracker_hz": "tracker_hz"}
-    return {
-        key: getattr(args, attr) for key, attr in names.items() if getattr(args, attr) is not None
-    }
+#: Options of ``run`` and ``seeds`` that become :meth:`WmrConfig.with_settings` settings.
+_SETTINGS = ("members", "duration", "window", "kp", "kd", "tracker_hz")
+
+
+def _settings(args: argparse.Namespace) -> dict:
+    """The wmr-circle settings given on the command line (only those given)."""
+    given = {k: getattr(args, k) for k in _SETTINGS if getattr(args, k) is not None}
+    if args.allocation != "safe":
+        given["allocation"] = args.allocation
+    return given
 
 
 def _wmr_config(args: argparse.Namespace):
-    from dataclasses import replace
-
-    from swarm_env.robots.two_loop import TwoLoopConfig
     from swarm_env.scenarios.wmr_circle import WmrConfig
 
-    kwargs = {"seed": args.seed, "loop": replace(TwoLoopConfig(), **_loop_settings(args))}
-    if args.duration is not None:
-        kwargs["duration"] = args.duration
-    if args.members is not None:
-        kwargs["num_members"] = args.members
-    if args.allocation == "plain":
-        kwargs["safety"] = None
-    return WmrConfig(**kwargs)
+    return WmrConfig(seed=args.seed).with_settings(**_settings(args))
 
 
 def _cmd_seeds(args: argparse.Namespace) -> int:
     from swarm_env.studies.seeds import parse_seeds, run_seeds
 
-    settings = _loop_settings(args)
-    if args.duration is not None:
-        settings["duration"] = args.duration
-    if args.allocation != "safe":
-        settings["allocation"] = args.allocation
-    if args.members is not None:
-        settings["members"] = args.members
+    settings = _settings(args)
     sweep = run_seeds(
         args.scenario,
         parse_seeds(args.seeds),

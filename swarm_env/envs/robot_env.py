@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -18,7 +17,7 @@ from swarm_env.errors import InvalidValueError
 from swarm_env.robots.model import RobotModel
 from swarm_env.robots.two_loop import TwoLoop
 from swarm_env.robots.world import RobotWorld
-from swarm_env.scenarios.wmr_circle import WmrConfig, build_two_loop, safety_option
+from swarm_env.scenarios.wmr_circle import WmrConfig, build_two_loop
 from swarm_env.validation import check_options, choice, positive_int
 
 __all__ = ["EnergeticSwarmEnv"]
@@ -188,7 +187,9 @@ class EnergeticSwarmEnv(SwarmEnvBase):
             raise InvalidValueError(f"config must be a WmrConfig, got {type(config).__name__}")
         if num_members is not None:
             config = config.with_members(positive_int("num_members", num_members, 2))
-        self.config = _configure(config, window, kp, kd, tracker_hz, safety)
+        self.config = config.with_settings(
+            window=window, kp=kp, kd=kd, tracker_hz=tracker_hz, safety=safety
+        )
         self.robot = RobotModel.from_urdf()
         if render_mode is not None:
             choice("render_mode", render_mode, self.metadata["render_modes"])
@@ -376,25 +377,3 @@ class EnergeticSwarmEnv(SwarmEnvBase):
 
     def __repr__(self) -> str:
         return f"EnergeticSwarmEnv(action_mode={self.action_mode!r})"
-
-
-def _configure(
-    config: WmrConfig,
-    window: float | None,
-    kp: float | None,
-    kd: float | None,
-    tracker_hz: int | None,
-    safety: bool | SafetyConfig | None,
-) -> WmrConfig:
-    """``config`` with the keyword overrides of the env applied (validated)."""
-    loop = {
-        k: v
-        for k, v in (("window", window), ("kp", kp), ("kd", kd), ("tracker_hz", tracker_hz))
-        if v is not None
-    }
-    changes: dict[str, Any] = {}
-    if loop:
-        changes["loop"] = dataclasses.replace(config.loop, **loop)
-    if safety is not None:
-        changes["safety"] = safety_option(safety)
-    return dataclasses.replace(config, **changes) if changes else config

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -36,7 +37,7 @@ from swarm_env.core.sliding import SlidingController
 from swarm_env.errors import InvalidValueError
 from swarm_env.robots.two_loop import TwoLoop, TwoLoopConfig
 from swarm_env.scenarios.scaling import MemberScale
-from swarm_env.validation import positive_float, positive_int
+from swarm_env.validation import check_options, choice, positive_float, positive_int
 
 __all__ = [
     "BASE_MEMBERS",
@@ -46,6 +47,13 @@ __all__ = [
     "build_two_loop",
     "safety_option",
 ]
+
+#: The overrides :meth:`WmrConfig.with_settings` takes (``run``, ``seeds``, the robot env).
+SETTINGS = (
+    "members", "seed", "duration", "window", "kp", "kd", "tracker_hz", "allocation",
+    "safety", "approach_rate", "forward",
+)  # fmt: skip
+ALLOCATIONS = ("safe", "plain")
 
 #: The paper's robot count, for which J_des = 30 m^2 and the start ball's 3 m radius are
 #: written; other counts pose the same task per member (:mod:`.scaling`).
@@ -223,6 +231,54 @@ class WmrConfig:
             "outside_start": bool(start > self.bounds.transient),
             "outside_target": bool(target > self.bounds.steady),
         }
+
+    def with_settings(self, **settings: Any) -> WmrConfig:
+        """This run with the user-facing overrides of ``run``, ``seeds`` and the robot env.
+
+        Parameters
+        ----------
+        **settings
+            ``members`` (posed per member, :meth:`with_members`), ``seed``,
+            ``duration`` (s), the two-loop scheme's ``window`` (s), ``kp``, ``kd`` and
+            ``tracker_hz``, ``allocation`` (``"safe"`` or ``"plain"``), ``safety``
+            (True, False or a :class:`SafetyConfig`), and the safe allocation's
+            ``approach_rate`` (1/s) and ``forward`` (m/s^2, 0 for none). None values
+            are ignored.
+
+        Raises
+        ------
+        UnknownOptionError
+            For any other name.
+        InvalidValueError
+            For a value out of range.
+        """
+        given = {k: v for k, v in settings.items() if v is not None}
+        check_options("wmr-circle settings", given, SETTINGS)
+        config = self
+        if "members" in given:
+            config = config.with_members(positive_int("members", given["members"], 2))
+        changes: dict[str, Any] = {}
+        loop = {k: given[k] for k in ("window", "kp", "kd", "tracker_hz") if k in given}
+        if loop:
+            changes["loop"] = dataclasses.replace(config.loop, **loop)
+        for key in ("seed", "duration"):
+            if key in given:
+                changes[key] = given[key]
+        if "allocation" in given:
+            choice("allocation", given["allocation"], ALLOCATIONS)
+            changes["safety"] = DEFAULT_SAFETY if given["allocation"] == "safe" else None
+        if "safety" in given:
+            changes["safety"] = safety_option(given["safety"])
+        tweaks = {k: given[k] for k in ("approach_rate", "forward") if k in given}
+        if tweaks:
+            base = changes.get("safety", config.safety)
+            if base is None:
+                raise InvalidValueError(
+                    f"{sorted(tweaks)} tune the safe allocation; not with allocation='plain'"
+                )
+            tweaks["forward"] = tweaks.get("forward", base.forward) or None  # 0: no grip rows
+            changes["safety"] = dataclasses.replace(base, **tweaks)
+        return dataclasses.replace(config, **changes) if changes else config
 
     @property
     def start_radius(self) -> float:

@@ -19,13 +19,15 @@ from __future__ import annotations
 import csv
 import json
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from swarm_env.errors import InvalidValueError
+from swarm_env.scenarios.wmr_circle import ALLOCATIONS
+from swarm_env.scenarios.wmr_circle import SETTINGS as WMR_SETTINGS
 from swarm_env.studies.sweep import SweepReport, run_sweep, write_json_atomic
 from swarm_env.validation import check_options, choice, integer
 
@@ -70,11 +72,7 @@ METRICS: dict[str, bool] = {
 }
 
 #: Settings a sweep may override, and their checks (see ``energetic-swarm seeds -h``).
-SETTINGS = (
-    "duration", "window", "kp", "kd", "tracker_hz", "allocation", "approach_rate", "forward",
-    "members",
-)  # fmt: skip
-ALLOCATIONS = ("safe", "plain")
+SETTINGS = tuple(k for k in WMR_SETTINGS if k not in ("seed", "safety"))
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -105,22 +103,11 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def _wmr_config(params: dict[str, Any]):
-    """The :class:`WmrConfig` of one job's parameters."""
-    from swarm_env.robots.two_loop import TwoLoopConfig
+    """The :class:`WmrConfig` of one job's parameters (its seed and settings)."""
     from swarm_env.scenarios.wmr_circle import WmrConfig
 
-    loop = {k: params[k] for k in ("window", "kp", "kd", "tracker_hz") if k in params}
-    base = WmrConfig(seed=int(params["seed"]), num_members=int(params.get("members", 6)))
-    kwargs: dict[str, Any] = {"loop": replace(TwoLoopConfig(), **loop)}
-    if "duration" in params:
-        kwargs["duration"] = float(params["duration"])
-    if params.get("allocation", "safe") == "plain":
-        kwargs["safety"] = None
-    elif safety := {k: params[k] for k in ("approach_rate", "forward") if k in params}:
-        if "forward" in safety:
-            safety["forward"] = safety["forward"] or None  # 0 turns the grip rows off
-        kwargs["safety"] = replace(base.safety, **safety)
-    return replace(base, **kwargs)
+    settings = {k: v for k, v in params.items() if k not in ("scenario", "seed")}
+    return WmrConfig(seed=int(params["seed"])).with_settings(**settings)
 
 
 def run_seed_job(params: dict[str, Any]) -> dict[str, Any]:
