@@ -710,3 +710,10 @@ def test_point_mass_safety_option_keeps_members_apart_and_is_counted():
         gymnasium.make_vec(POINT, num_envs=2, vectorization_mode="vector_entry_point", safety=True)
     safe.close()
     plain.close()
+
+
+def test_the_registered_episode_length_is_the_specs():
+    from swarm_env.envs import MAX_EPISODE_STEPS as registered
+    from swarm_env.envs.spec import EPISODE_SECONDS, MAX_EPISODE_STEPS
+
+    assert registered == MAX_EPISODE_STEPS == int(EPISODE_SECONDS * 60)

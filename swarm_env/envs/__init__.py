@@ -32,7 +32,8 @@ __all__ = [
 
 ROBOT_ENV_ID = "EnergeticSwarm-v0"
 POINT_MASS_ENV_ID = "EnergeticSwarmPointMass-v0"
-#: 30 s at 60 Hz (``core.MAX_EPISODE_STEPS``; kept here so registering imports nothing heavy).
+#: 30 s at 60 Hz, as ``spec.MAX_EPISODE_STEPS`` (repeated so that registering imports
+#: nothing heavy; tests/test_envs.py checks that the two agree).
 MAX_EPISODE_STEPS = 1800
 #: Batched envs registered as the ids' ``vector_entry_point`` (``gymnasium.make_vec``).
 _VECTOR_ENTRY_POINTS = {
