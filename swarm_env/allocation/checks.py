@@ -97,7 +97,8 @@ def as_bounds(lower: object, upper: object, k: int) -> tuple[np.ndarray, np.ndar
 
 
 def as_rows(G: object, h: object, k: int) -> tuple[np.ndarray, np.ndarray] | None:
-    """Inequality rows ``G u <= h``: ``G`` (r, k) finite, ``h`` (r,) without NaN or -inf.
+    """Inequality rows ``G u <= h``: ``G`` (r, k) finite (dense, or ``scipy.sparse``, kept
+    sparse as CSR), ``h`` (r,) without NaN or -inf.
 
     Rows with ``h = +inf`` constrain nothing and are dropped; ``None`` is returned when no
     row is left (or none was given).
@@ -106,10 +107,8 @@ def as_rows(G: object, h: object, k: int) -> tuple[np.ndarray, np.ndarray] | Non
         return None
     if G is None or h is None:
         raise InvalidValueError("inequality rows need both G and h (G u <= h), or neither")
-    if sp.issparse(G):
-        return _sparse_rows(G, h, k)
     try:
-        g = np.asarray(G, dtype=float)
+        g = sp.csr_matrix(G, dtype=float) if sp.issparse(G) else np.asarray(G, dtype=float)
         hv = np.asarray(h, dtype=float)
     except (TypeError, ValueError) as exc:
         raise InvalidValueError(f"G must be a real (r, k={k}) array and h a real (r,) one") from exc
@@ -120,27 +119,7 @@ def as_rows(G: object, h: object, k: int) -> tuple[np.ndarray, np.ndarray] | Non
         raise InvalidValueError(
             f"G must have shape (r, k) = (r, {k}) and h shape (r,); got {g.shape} and {hv.shape}"
         )
-    if not np.isfinite(g).all():
-        raise InvalidValueError("G must be finite (it contains NaN or inf)")
-    if np.isnan(hv).any() or (hv == -np.inf).any():
-        raise InvalidValueError("h must not contain NaN or -inf (use +inf for 'no limit')")
-    keep = np.isfinite(hv)
-    if not keep.any():
-        return None
-    if not keep.all():
-        g, hv = g[keep], hv[keep]
-    return g, hv
-
-
-def _sparse_rows(G: object, h: object, k: int) -> tuple[sp.csr_matrix, np.ndarray] | None:
-    """:func:`as_rows` for a ``scipy.sparse`` ``G`` (kept sparse, as CSR)."""
-    g = sp.csr_matrix(G, dtype=float)
-    hv = np.asarray(h, dtype=float).reshape(-1)
-    if g.shape[1] != k or hv.shape != (g.shape[0],):
-        raise InvalidValueError(
-            f"G must have shape (r, k) = (r, {k}) and h shape (r,); got {g.shape} and {hv.shape}"
-        )
-    if not np.isfinite(g.data).all():
+    if not np.isfinite(g.data if sp.issparse(g) else g).all():
         raise InvalidValueError("G must be finite (it contains NaN or inf)")
     if np.isnan(hv).any() or (hv == -np.inf).any():
         raise InvalidValueError("h must not contain NaN or -inf (use +inf for 'no limit')")
