@@ -194,6 +194,17 @@ def acceleration_bounds(
     return new_lo, new_hi
 
 
+def _matrix(cols: np.ndarray, vals: np.ndarray, k: int, dense: bool):
+    """The (r, k) matrix whose row ``p`` holds ``vals[p]`` at the columns ``cols[p]`` (each
+    row's columns distinct): CSR, or a dense array (cheaper for a few dozen forces)."""
+    r, w = cols.shape
+    if dense:
+        G = np.zeros((r, k))
+        G[np.arange(r)[:, None], cols] = vals
+        return G
+    return sp.csr_matrix((vals.ravel(), cols.ravel(), np.arange(r + 1) * w), shape=(r, k))
+
+
 def barrier_margin(
     x: np.ndarray, v: np.ndarray, distance: float, rate: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -226,6 +237,7 @@ def barrier_rows(
     config: SafetyConfig,
     lo: np.ndarray,
     hi: np.ndarray,
+    dense: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Rows ``G u <= h`` of the pairwise barriers that the box ``[lo, hi]`` can violate.
 
@@ -242,7 +254,8 @@ def barrier_rows(
     Returns
     -------
     (G, h, pairs) or None
-        ``G`` (r, M n) sparse (CSR, 2 n nonzeros a row), ``h`` (r,) in m/s^2 and
+        ``G`` (r, M n) sparse (CSR, 2 n nonzeros a row; a dense array with ``dense``),
+        ``h`` (r,) in m/s^2 and
         ``pairs`` (r, 2) member indices; None
         when no pair can be brought to violate its barrier.
     """
@@ -294,14 +307,11 @@ def barrier_rows(
     # Sparse rows: each touches the 2 n forces of its two members.
     cols = np.concatenate([ik[:, None] * n + np.arange(n), jk[:, None] * n + np.arange(n)], axis=1)
     vals = np.concatenate([-gain[ik][:, None] * nk, gain[jk][:, None] * nk], axis=1)
-    G = sp.csr_matrix(
-        (vals.ravel(), cols.ravel(), np.arange(keep.size + 1) * 2 * n), shape=(keep.size, m * n)
-    )
-    return G, rhs[keep], np.stack([ik, jk], axis=1)
+    return _matrix(cols, vals, m * n, dense), rhs[keep], np.stack([ik, jk], axis=1)
 
 
 def traction_rows(
-    v: np.ndarray, a_free: np.ndarray, gain: np.ndarray, config: SafetyConfig
+    v: np.ndarray, a_free: np.ndarray, gain: np.ndarray, config: SafetyConfig, dense: bool = False
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """Rows ``G u <= h`` keeping ``|a . t| + c |a . n| <= forward`` for every moving member.
 
@@ -318,7 +328,8 @@ def traction_rows(
 
     Returns
     -------
-    (G, h) with ``G`` (4 M', M n) sparse (CSR), or None when no member moves faster than 0.3 m/s.
+    (G, h) with ``G`` (4 M', M n) sparse (CSR; dense with ``dense``), or None when no member
+    moves faster than 0.3 m/s.
     """
     m, n = v.shape
     if config.forward is None or n != 2:
@@ -336,17 +347,19 @@ def traction_rows(
     dirs = dirs.reshape(-1, 2)  # (4 M', 2), member-minor
     members = np.tile(moving, 4)
     cols = members[:, None] * n + np.arange(n)
-    G = sp.csr_matrix(
-        ((gain[members][:, None] * dirs).ravel(), cols.ravel(), np.arange(members.size + 1) * n),
-        shape=(members.size, m * n),
-    )
+    G = _matrix(cols, gain[members][:, None] * dirs, m * n, dense)
     h = config.forward - np.einsum("pk,pk->p", dirs, a_free[members])
     return G, h
 
 
 def speed_rows(
-    v: np.ndarray, a_free: np.ndarray, gain: np.ndarray, config: SafetyConfig, reach: float
-) -> tuple[sp.csr_matrix, np.ndarray] | None:
+    v: np.ndarray,
+    a_free: np.ndarray,
+    gain: np.ndarray,
+    config: SafetyConfig,
+    reach: float,
+    dense: bool = False,
+) -> tuple[sp.csr_matrix | np.ndarray, np.ndarray] | None:
     """Rows ``G u <= h`` of the speed barriers, along each member's direction ``t``:
 
     ``t . (a_free + g u) <= rate (S^2 - |v|^2) / (2|v|)`` (at most ``S = speed``) and
@@ -364,7 +377,8 @@ def speed_rows(
 
     Returns
     -------
-    (G, h) with ``G`` (r, M n) sparse (a row per member and limit it can reach), or None.
+    (G, h) with ``G`` (r, M n) sparse (a row per member and limit it can reach; dense with
+    ``dense``), or None.
     """
     m, n = v.shape
     speed = np.sqrt(np.einsum("ij,ij->i", v, v))
@@ -388,8 +402,5 @@ def speed_rows(
         return None
     keep, d, limit = np.concatenate(rows), np.concatenate(dirs), np.concatenate(limits)
     cols = keep[:, None] * n + np.arange(n)
-    G = sp.csr_matrix(
-        ((gain[keep][:, None] * d).ravel(), cols.ravel(), np.arange(keep.size + 1) * n),
-        shape=(keep.size, m * n),
-    )
+    G = _matrix(cols, gain[keep][:, None] * d, m * n, dense)
     return G, limit - np.einsum("pk,pk->p", d, a_free[keep])

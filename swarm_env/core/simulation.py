@@ -244,19 +244,19 @@ class SwarmSimulation:
         )
         if cfg.acceleration is not None:
             lo, hi = acceleration_bounds(a_free, model.gain, cfg.acceleration, lo, hi)
-        found = barrier_rows(self.x, self.v, a_free, model.gain, cfg, lo, hi)
+        dense = k <= DENSE_ROWS_BELOW  # small swarms: dense rows cost less than sparse ones
+        found = barrier_rows(self.x, self.v, a_free, model.gain, cfg, lo, hi, dense)
         pairs = 0 if found is None else found[0].shape[0]
-        traction = traction_rows(self.v, a_free, model.gain, cfg)
+        traction = traction_rows(self.v, a_free, model.gain, cfg, dense)
         reach = cfg.acceleration if cfg.acceleration is not None else np.inf
         if not np.isfinite(reach):  # the box's largest acceleration per axis
             reach = float(np.max(np.abs(a_free)) + model.gain.max() * limit)
-        speed = speed_rows(self.v, a_free, model.gain, cfg, reach)
+        speed = speed_rows(self.v, a_free, model.gain, cfg, reach, dense)
         blocks = [b[:2] for b in (found, traction, speed) if b is not None]
         if not blocks:
             return self._qp.solve(ev.effectiveness, nu, lo, hi), 0
-        G = sp.vstack([b[0] for b in blocks], format="csr")
-        if k <= DENSE_ROWS_BELOW:
-            G = G.toarray()  # small swarms: dense rows cost less than sparse bookkeeping
+        stack = np.vstack if dense else lambda parts: sp.vstack(parts, format="csr")
+        G = stack([b[0] for b in blocks]) if len(blocks) > 1 else blocks[0][0]
         h = np.concatenate([b[1] for b in blocks])
         return self._qp.solve(ev.effectiveness, nu, lo, hi, G=G, h=h), pairs
 
