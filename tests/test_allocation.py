@@ -18,6 +18,7 @@ from swarm_env.allocation import (
     min_feasible_allocation,
     min_feasible_bound,
 )
+from swarm_env.allocation.problem import TOLERANCES, AllocationProblem, Tolerances
 
 N = 2  # planar swarm: m = n + 2 = 4 rows
 
@@ -183,7 +184,7 @@ def test_qp_with_inactive_bounds_equals_pinv(seed: int) -> None:
     # Same through OSQP itself (bypassing the fast path) and without any bounds.
     qp = QPAllocator(B.shape[0], k, weights=w)
     lo, hi = np.full(k, -2 * peak), np.full(k, 2 * peak)
-    osqp_res = qp._solve_bounded(B, nu, nu, 0.0, lo, hi, ref.u, 1e-6)
+    osqp_res = qp._solve_bounded(AllocationProblem(B, nu, lo, hi, 1e-6, start=ref.u))
     assert osqp_res.method == "osqp" and osqp_res.status == "optimal"
     assert np.allclose(osqp_res.u, ref.u, atol=1e-6)
     free = allocate(B, nu, weights=w, method="qp")
@@ -734,3 +735,28 @@ def test_bad_rows_raise(G, h, match) -> None:
         allocate(B, nu, lower=-1.0, upper=1.0, G=G, h=h)
     with pytest.raises(ValueError, match="pinv"):
         allocate(B, nu, method="pinv", G=np.ones((1, 6)), h=np.ones(1))
+
+
+# --------------------------------------------------------------------------- named tolerances
+
+
+def test_problem_object_and_named_tolerances() -> None:
+    """One call's problem defaults its target to nu; the tolerances scale by max(1, |.|)."""
+    B, nu = _problem(0)
+    k = B.shape[1]
+    lo, hi = np.full(k, -1.0), np.full(k, 1.0)
+    G, h = np.ones((2, k)) / np.sqrt(k), np.array([0.5, 4.0])
+    p = AllocationProblem(B, nu, lo, hi, 1e-6, (G, h))
+    assert p.target is nu and p.slack == 0.0 and p.start is None
+    assert p.row_tol == TOLERANCES.row * 4.0
+    assert p.without_rows().rows is None and p.without_rows().row_tol == 0.0
+    u = np.full(k, 0.1)
+    assert p.violation(u) == pytest.approx(max(0.0, 0.1 * np.sqrt(k) - 0.5))
+    assert p.residual(u) == pytest.approx(float(np.max(np.abs(B @ u - nu))))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.tol = 1.0  # type: ignore[misc]
+    tols = Tolerances()
+    assert tols.iteration_limit(10) == 3 * 10 + 50
+    assert tols.scaled(1e-9, np.array([0.5])) == 1e-9
+    assert tols.scaled(1e-9, np.array([-200.0])) == pytest.approx(2e-7)
+    assert 0 < tols.exact_snap < tols.refine_snap <= tols.row < tols.identify_snap

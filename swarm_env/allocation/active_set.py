@@ -17,6 +17,7 @@ from scipy.linalg import lapack
 
 from swarm_env.allocation.checks import dense
 from swarm_env.allocation.pinv import pinv_solve, svd_tall, within
+from swarm_env.allocation.problem import TOLERANCES
 from swarm_env.allocation.result import PINV_RCOND
 
 __all__ = ["active_set", "retarget", "working_set_solution"]
@@ -101,7 +102,7 @@ def working_set_solution(
             return None
     if G is not None:
         gu = G @ u
-        row_tol = 1e-9 * max(1.0, np.abs(h).max())
+        row_tol = TOLERANCES.row_tolerance(h)
         if (gu - h).max() > row_tol:
             return None
         if held:

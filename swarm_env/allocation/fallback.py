@@ -21,6 +21,7 @@ from swarm_env.allocation.dual import LEXICOGRAPHIC_WEIGHT
 from swarm_env.allocation.lp import least_violation, min_residual_lp
 from swarm_env.allocation.osqp_problem import OSQP_INF, PRIMAL_INFEASIBLE, SOLVED
 from swarm_env.allocation.pinv import residual
+from swarm_env.allocation.problem import TOLERANCES
 from swarm_env.allocation.result import AllocationResult
 
 _ACCEPTED = (
@@ -118,7 +119,8 @@ def _augmented(
     lox = np.concatenate([lo, np.full(s, -np.inf)])
     hix = np.concatenate([hi, np.full(s, np.inf)])
     Gx = np.hstack([G, np.zeros((G.shape[0], s))])
-    x, converged, it, *_ = active_set(E, wx, lox, hix, x0, 3 * (k + m) + 50, Gx, h)
+    limit = TOLERANCES.iteration_limit(k + m)
+    x, converged, it, *_ = active_set(E, wx, lox, hix, x0, limit, Gx, h)
     return np.clip(x[:k], lo, hi), converged, it
 
 
@@ -267,7 +269,7 @@ def relaxed_result(B, nu, u, tol, iters, rows, box_ok) -> AllocationResult:
     viol = row_tol = 0.0
     if rows is not None:
         viol = max(0.0, float(np.max(rows[0] @ u - rows[1])))
-        row_tol = 1e-9 * max(1.0, float(np.max(np.abs(rows[1]))))
+        row_tol = TOLERANCES.row_tolerance(rows[1])
     status = "overridden" if (rows is not None and box_ok) else "infeasible"
     ok = r <= tol and viol <= row_tol
     if ok:  # the solvers disagree: do not claim a conflict

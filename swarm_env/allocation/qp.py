@@ -25,6 +25,7 @@ from swarm_env.allocation.fallback import (
 from swarm_env.allocation.lp import farkas_residual_bound, min_residual_lp
 from swarm_env.allocation.osqp_problem import PRIMAL_INFEASIBLE, SOLVED, OsqpProblem
 from swarm_env.allocation.pinv import pinv_solve, residual, tolerance, within
+from swarm_env.allocation.problem import TOLERANCES, AllocationProblem
 from swarm_env.allocation.result import (
     DEFAULT_GAMMA,
     DEFAULT_TOL,
@@ -98,6 +99,9 @@ class QPAllocator:
 
     Notes
     -----
+    One call is an :class:`~swarm_env.allocation.problem.AllocationProblem`; the snap
+    and row tolerances and the active-set iteration limits of every step are
+    :data:`~swarm_env.allocation.problem.TOLERANCES`.
     OSQP problems are set up at the first call that needs one (one per number of row
     slots, a power of two). Copies and pickles drop them (rebuilt when needed); answers
     are exact solutions of their active set, so a copy returns the same forces.
@@ -193,7 +197,7 @@ class QPAllocator:
         nu = as_vector(nu, "nu", m, "num_outputs")
         lo, hi = as_bounds(lower, upper, k)
         rows = normalised_rows(as_rows(G, h, k))
-        tol = tolerance(self.tol, nu)
+        p = AllocationProblem(B, nu, lo, hi, tolerance(self.tol, nu), rows)
 
         boxed = bool(np.isfinite(lo).any() or np.isfinite(hi).any())
         if self._ws is not None and (boxed or rows is not None):
@@ -203,144 +207,139 @@ class QPAllocator:
                 act = None
             elif act is not None and act.shape[0] != rows[0].shape[0]:
                 act = None
-            found = self._exact(B, nu, lo, hi, at_lo, at_hi, rows, act, tol)
+            found = self._exact(p, at_lo, at_hi, act)
             if found is not None:
-                return self._optimal(*found[:2], 0, "working_set", found[2], rows)
+                return self._optimal(p, *found[:2], 0, "working_set", found[2])
         u_p, rank = pinv_solve(B, nu, self._dsqrt, self.rcond)
         res_p = residual(B, u_p, nu)
         rank_deficient = rank < m
         if rows is None and not boxed:
             status = "rank_deficient" if rank_deficient else "unconstrained"
-            return AllocationResult(u_p, status, res_p, 0, "pinv", res_p <= tol)
+            return AllocationResult(u_p, status, res_p, 0, "pinv", res_p <= p.tol)
+        p = p.replace(start=u_p)
         violated = None if rows is None else rows[0] @ u_p > rows[1]
-        if res_p > tol:
+        if res_p > p.tol:
             # nu is outside range(B): no u at all, let alone a bounded one, reaches it.
             if rows is None:
-                return self._fallback(B, nu, lo, hi, u_p, tol, 0, None)
-            return self._generate(B, nu, nu, lo, hi, u_p, tol, rows, violated, fallback=True)
+                return self._fallback(p, 0)
+            return self._generate(p, violated, fallback=True)
         if within(u_p, lo, hi) and (rows is None or not violated.any()):
             # Nothing active at the unconstrained optimum => it is the QP optimum.
             self._ws = None
             return AllocationResult(u_p, "optimal", res_p, 0, "pinv", True)
-        # Rank deficient: aim at the reachable projection of nu so that the equality
-        # rows are consistent (a zero row must not meet a tiny nonzero target); every
-        # residual bound below then loses at most `slack` = |nu - target|.
-        target = B @ u_p if rank_deficient else nu
-        slack = float(np.max(np.abs(nu - target)))
-        if not rank_deficient:
+        if rank_deficient:
+            # Aim at the reachable projection of nu so that the equality rows are
+            # consistent (a zero row must not meet a tiny nonzero target); every residual
+            # bound below then loses at most the slack |nu - target|.
+            target = B @ u_p
+            p = p.replace(target=target, slack=float(np.max(np.abs(nu - target))))
+        else:
             # Clip and re-solve: the bounds and rows the pinv violates, held.
-            found = self._exact(B, nu, lo, hi, u_p < lo, u_p > hi, rows, violated, tol)
+            found = self._exact(p, u_p < lo, u_p > hi, violated)
             if found is not None:
-                return self._optimal(*found[:2], 0, "working_set", found[2], rows)
+                return self._optimal(p, *found[:2], 0, "working_set", found[2])
         if rows is not None:
             if not rank_deficient and self.dual:
                 # The box alone first (the dual, fast): infeasible there is infeasible with
                 # the rows; its optimum, if it meets every row, is the optimum with them.
-                sol = self._box_dual(B, nu, lo, hi, tol)
+                sol = self._box_dual(p)
                 if sol.status == "infeasible":
                     # start from the rows that the relaxed answer without rows violates
                     box = relaxed_solve(
-                        B, nu, self.weights, self._fb_v, self.priorities, lo, hi, tol
+                        B, nu, self.weights, self._fb_v, self.priorities, lo, hi, p.tol
                     )
                     u0 = np.clip(sol.u if box is None else box[0], lo, hi)
                     start = rows[0] @ u0 > rows[1]
-                    return self._generate(B, nu, nu, lo, hi, u0, tol, rows, start, fallback=True)
+                    return self._generate(p.replace(start=u0), start, fallback=True)
                 if sol.status == "converged":
-                    row_tol = 1e-9 * max(1.0, float(np.max(np.abs(rows[1]))))
-                    violated = rows[0] @ sol.u > rows[1] + row_tol
+                    violated = rows[0] @ sol.u > rows[1] + p.row_tol
                     if not violated.any():
-                        found = self._dual_answer(B, nu, lo, hi, sol, tol)
-                        return replace_violation(found, rows)
-                    return self._generate(
-                        B, nu, target, lo, hi, u_p, tol, rows, violated, box_ok=True
-                    )
-            return self._generate(B, nu, target, lo, hi, u_p, tol, rows, violated)
+                        return replace_violation(self._dual_answer(p, sol), rows)
+                    return self._generate(p, violated, box_ok=True)
+            return self._generate(p, violated)
         if self._ray is not None:
-            if farkas_residual_bound(B, target, lo, hi, self._ray) - slack > tol:
+            if farkas_residual_bound(B, p.target, lo, hi, self._ray) - p.slack > p.tol:
                 # Last call's infeasibility proof still holds: no need for the main QP.
-                return self._fallback(B, nu, lo, hi, u_p, tol, 0, None)
+                return self._fallback(p, 0)
             self._ray = None
         if not rank_deficient and self.dual:
-            found = self._dual(B, nu, lo, hi, tol)
+            found = self._dual(p)
             if found is not None:
                 return found
-        return self._solve_bounded(B, nu, target, slack, lo, hi, u_p, tol)
+        return self._solve_bounded(p)
 
     # ----------------------------------------------------------------- internals
-    def _optimal(
-        self,
-        u: np.ndarray,
-        res: float,
-        iters: int,
-        method: str,
-        ws: tuple[np.ndarray, np.ndarray, np.ndarray | None],
-        rows: tuple | None,
-    ) -> AllocationResult:
-        """An optimal answer; its active set ``ws`` becomes the next call's warm start."""
+    def _optimal(self, p: AllocationProblem, u, res, iters, method, ws) -> AllocationResult:
+        """An optimal answer; its active set ``ws`` (``(at_lo, at_hi, rows held)``)
+        becomes the next call's warm start."""
         self._ws = ws
-        violation = 0.0 if rows is None else max(0.0, float(np.max(rows[0] @ u - rows[1])))
-        return AllocationResult(u, "optimal", res, iters, method, True, violation)
+        return AllocationResult(u, "optimal", res, iters, method, True, p.violation(u))
 
-    def _from_point(self, u, B, nu, iters, method, lo, hi, rows) -> AllocationResult:
+    def _from_point(self, p: AllocationProblem, u, iters, method) -> AllocationResult:
         """:meth:`_optimal` for an answer whose active set is read off ``u``.
 
         The answer returned is that active set's exact solution when the KKT check
         accepts it, so it depends on the problem and the active set only, not on the
         path a solver took to it (a copied allocator returns the same forces).
         """
-        snap = 1e-12 * max(1.0, float(np.max(np.abs(u))))
-        at_lo = u <= lo + snap
-        at_hi = (u >= hi - snap) & ~at_lo
+        snap = TOLERANCES.scaled(TOLERANCES.exact_snap, u)
+        at_lo = u <= p.lo + snap
+        at_hi = (u >= p.hi - snap) & ~at_lo
         act = None
-        if rows is not None:
-            act = rows[0] @ u >= rows[1] - 1e-9 * max(1.0, float(np.max(np.abs(rows[1]))))
-        tol = tolerance(self.tol, nu)
-        exact = self._exact(B, nu, lo, hi, at_lo, at_hi, rows, act, tol)
+        if p.rows is not None:
+            act = p.rows[0] @ u >= p.rows[1] - p.row_tol
+        exact = self._exact(p, at_lo, at_hi, act)
         if exact is not None:
-            return self._optimal(*exact[:2], iters, method, exact[2], rows)
+            return self._optimal(p, *exact[:2], iters, method, exact[2])
         # the solver stopped but its answer failed the KKT check: say so
         self._ws = None
-        viol = 0.0 if rows is None else max(0.0, float(np.max(rows[0] @ u - rows[1])))
-        r = residual(B, u, nu)
-        return AllocationResult(u, "solver_inaccurate", r, iters, method, r <= tol, viol)
+        r = p.residual(u)
+        return AllocationResult(
+            u, "solver_inaccurate", r, iters, method, r <= p.tol, p.violation(u)
+        )
 
-    def _exact(self, B, nu, lo, hi, at_lo, at_hi, rows, act, tol):
+    def _exact(self, p: AllocationProblem, at_lo, at_hi, act):
         """``(u, residual, working set)`` if the working set is optimal, else None (rows
         of ``B`` that vanish, with their target within ``tol``, are left out of the check)."""
-        G, h = (None, None) if rows is None else rows
+        G, h = (None, None) if p.rows is None else p.rows
+        B, nu = p.B, p.nu
         _, zero = self._row_scale(B)
-        if zero.any() and np.abs(nu[zero]).max() <= tol:
+        if zero.any() and np.abs(nu[zero]).max() <= p.tol:
             B, nu = B[~zero], nu[~zero]
-        out = working_set_solution(B, nu, self.weights, lo, hi, at_lo, at_hi, tol, G, h, act)
+        out = working_set_solution(B, nu, self.weights, p.lo, p.hi, at_lo, at_hi, p.tol, G, h, act)
         return None if out is None else (out[0], out[1], (at_lo, at_hi, act))
 
-    def _box_dual(self, B, nu, lo, hi, tol):
-        """:func:`~.dual.dual_solve` of the box-bounded QP, warm-started."""
+    def _box_dual(self, p: AllocationProblem):
+        """:func:`~.dual.dual_solve` of the box-bounded QP (rows left out), warm-started."""
         m = self.num_outputs
         exact_rows = np.full(m, np.inf)
-        sol = dual_solve(B, nu, m, self.weights, lo, hi, exact_rows, self._y, tol=0.5 * tol)
+        sol = dual_solve(
+            p.B, p.nu, m, self.weights, p.lo, p.hi, exact_rows, self._y, tol=0.5 * p.tol
+        )
         self._y = sol.y.copy() if sol.status == "converged" else None
         return sol
 
-    def _dual_answer(self, B, nu, lo, hi, sol, tol) -> AllocationResult:
-        """The optimum from a converged dual: its active set's exact solution when that
-        passes the KKT check, else ``u(y)`` (KKT by construction, ``B u = nu`` to tol)."""
-        z = (B.T @ sol.y) / self.weights
-        exact = self._exact(B, nu, lo, hi, z <= lo, z >= hi, None, None, tol)
+    def _dual_answer(self, p: AllocationProblem, sol) -> AllocationResult:
+        """The box-bounded optimum from a converged dual: its active set's exact solution
+        when that passes the KKT check, else ``u(y)`` (KKT by construction, ``B u = nu``
+        to tol)."""
+        box = p.without_rows()
+        z = (p.B.T @ sol.y) / self.weights
+        exact = self._exact(box, z <= p.lo, z >= p.hi, None)
         if exact is not None:
-            return self._optimal(*exact[:2], sol.iterations, "dual", exact[2], None)
+            return self._optimal(box, *exact[:2], sol.iterations, "dual", exact[2])
         self._ws = None
-        r_u = residual(B, sol.u, nu)
-        return AllocationResult(sol.u, "optimal", r_u, sol.iterations, "dual", r_u <= tol)
+        r_u = p.residual(sol.u)
+        return AllocationResult(sol.u, "optimal", r_u, sol.iterations, "dual", r_u <= p.tol)
 
-    def _dual(self, B, nu, lo, hi, tol) -> AllocationResult | None:
-        """The box-bounded QP by its dual: the optimum, the fallback when the dual proves
-        the box infeasible, or None when it did not settle (OSQP then decides)."""
-        sol = self._box_dual(B, nu, lo, hi, tol)
+    def _dual(self, p: AllocationProblem) -> AllocationResult | None:
+        """The box-bounded QP (no rows) by its dual: the optimum, the fallback when the
+        dual proves the box infeasible, or None when it did not settle (OSQP decides)."""
+        sol = self._box_dual(p)
         if sol.status == "converged":
-            return self._dual_answer(B, nu, lo, hi, sol, tol)
+            return self._dual_answer(p, sol)
         if sol.status == "infeasible":
-            return self._fallback(B, nu, lo, hi, np.clip(sol.u, lo, hi), tol, sol.iterations, None)
+            return self._fallback(p.replace(start=np.clip(sol.u, p.lo, p.hi)), sol.iterations)
         return None
 
     def _problem(self, Bn: np.ndarray, slots: int) -> OsqpProblem:
@@ -371,110 +370,96 @@ class QPAllocator:
         s[zero] = 1.0
         return s, zero
 
-    def _run_osqp(self, B, target, lo, hi, u_p, rows):
+    def _run_osqp(self, p: AllocationProblem):
         """Load and solve the OSQP problem; returns ``(status, iters, polished, x, s, zero)``."""
-        s, zero = self._row_scale(B)
-        Bn = B / s[:, None]
+        s, zero = self._row_scale(p.B)
+        Bn = p.B / s[:, None]
         Bn[zero] = 0.0
-        tn = target / s
+        tn = p.target / s
         tn[zero] = 0.0
+        rows = p.rows
         slots = 0 if rows is None else max(4, 1 << (rows[0].shape[0] - 1).bit_length())
         prob = self._problem(Bn, slots)
         G, h = (None, None) if rows is None else rows
-        updated = prob.load(Bn, tn, lo, hi, G, h)
+        updated = prob.load(Bn, tn, p.lo, p.hi, G, h)
         if not prob.warm:
             # After an infeasible solve the ADMM duals diverged: restart from the pinv.
-            prob.warm_start(np.clip(u_p, lo, hi))
+            prob.warm_start(np.clip(p.start, p.lo, p.hi))
         status, iters, polished, x = prob.solve()
         finite = bool(np.isfinite(x).all())
         prob.warm = updated and finite and status == SOLVED
         return status if updated else -1, iters, polished, x if finite else None, s, zero, prob
 
-    def _solve_bounded(
-        self,
-        B: np.ndarray,
-        nu: np.ndarray,
-        target: np.ndarray,
-        slack: float,
-        lo: np.ndarray,
-        hi: np.ndarray,
-        u_p: np.ndarray,
-        tol: float,
-    ) -> AllocationResult:
+    def _solve_bounded(self, p: AllocationProblem) -> AllocationResult:
         """Steps 3-4 without rows."""
         m = self.num_outputs
-        status, iters, polished, x, s, zero, prob = self._run_osqp(B, target, lo, hi, u_p, None)
+        B, lo, hi, tol = p.B, p.lo, p.hi, p.tol
+        status, iters, polished, x, s, zero, prob = self._run_osqp(p)
         if x is not None and status != -1:
             u = np.clip(x, lo, hi)
-            exact = self._identified(B, nu, lo, hi, u, None, tol)
+            exact = self._identified(p, u)
             if exact is not None:
-                return self._optimal(*exact[:2], iters, "osqp", exact[2], None)
-            r = residual(B, u, nu)
+                return self._optimal(p, *exact[:2], iters, "osqp", exact[2])
+            r = p.residual(u)
             if r <= tol and status == SOLVED and polished:
-                return self._from_point(u, B, nu, iters, "osqp", lo, hi, None)
+                return self._from_point(p, u, iters, "osqp")
             if r <= tol:
                 # Feasible, but only to ADMM accuracy (eps) when polishing failed or the
                 # iteration limit hit: refine exactly from this point.
-                return self._refine(B, nu, lo, hi, u, tol, iters)
+                return self._refine(p, u, iters)
             if status in PRIMAL_INFEASIBLE:
                 y = prob.certificate()[:m] / s
                 y[zero] = 0.0
-                if farkas_residual_bound(B, target, lo, hi, y) - slack > tol:
+                if farkas_residual_bound(B, p.target, lo, hi, y) - p.slack > tol:
                     self._ray = y
-                    return self._fallback(B, nu, lo, hi, u_p, tol, iters, None)
-        lp = min_residual_lp(B, target, lo, hi)
+                    return self._fallback(p, iters)
+        lp = min_residual_lp(B, p.target, lo, hi)
         if lp is None:  # pragma: no cover - HiGHS failing on this tiny LP
-            result = self._fallback(B, nu, lo, hi, u_p, tol, iters, None)
-            return replace_status(result, "solver_inaccurate")
+            return replace_status(self._fallback(p, iters), "solver_inaccurate")
         _, u_lp, nit, ray = lp
         iters += nit
-        if residual(B, u_lp, nu) > tol:
-            if farkas_residual_bound(B, target, lo, hi, ray) - slack > tol:
+        if p.residual(u_lp) > tol:
+            if farkas_residual_bound(B, p.target, lo, hi, ray) - p.slack > tol:
                 self._ray = ray
-            return self._fallback(B, nu, lo, hi, u_p, tol, iters, None)
-        return self._refine(B, nu, lo, hi, u_lp, tol, iters)
+            return self._fallback(p, iters)
+        return self._refine(p, u_lp, iters)
 
-    def _identified(self, B, nu, lo, hi, u, rows, tol):
+    def _identified(self, p: AllocationProblem, u: np.ndarray):
         """Exact solution on the active set that an (approximate) ``u`` identifies."""
-        snap = 1e-7 * max(1.0, float(np.max(np.abs(u))))
-        at_lo = u - lo <= snap
-        at_hi = (hi - u <= snap) & ~at_lo
+        snap = TOLERANCES.scaled(TOLERANCES.identify_snap, u)
+        at_lo = u - p.lo <= snap
+        at_hi = (p.hi - u <= snap) & ~at_lo
         act = None
-        if rows is not None:
-            act = rows[0] @ u >= rows[1] - 1e-7 * max(1.0, float(np.max(np.abs(rows[1]))))
-        return self._exact(B, nu, lo, hi, at_lo, at_hi, rows, act, tol)
+        if p.rows is not None:
+            G, h = p.rows
+            act = G @ u >= h - TOLERANCES.scaled(TOLERANCES.identify_snap, h)
+        return self._exact(p, at_lo, at_hi, act)
 
     def _generate(
         self,
-        B,
-        nu,
-        target,
-        lo,
-        hi,
-        u_p,
-        tol,
-        rows,
-        start,
+        p: AllocationProblem,
+        start: np.ndarray,
         *,
         fallback: bool = False,
         box_ok: bool | None = None,
     ) -> AllocationResult:
-        """Rows by constraint generation: solve with the rows known to matter, add the
-        ones the answer violates, repeat (exact: an answer optimal with a subset of the
-        rows that meets all of them is optimal with all; the QP stays small)."""
-        G, h = rows
-        row_tol = 1e-9 * max(1.0, float(np.max(np.abs(h))))
+        """Rows by constraint generation: solve with the rows known to matter (``start``,
+        then more), add the ones the answer violates, repeat (exact: an answer optimal
+        with a subset of the rows that meets all of them is optimal with all; the QP
+        stays small). ``fallback``: every round is step 5 (no u meets B u = nu)."""
+        G, h = p.rows
+        row_tol = p.row_tol
         use = start.copy()
         iters = 0
         box: dict[str, bool] = {} if box_ok is None else {"ok": box_ok}  # the same each round
         for _ in range(_MAX_ROUNDS):
-            sub = (dense(G[use]), h[use]) if use.any() else None
+            sub = p.replace(rows=(dense(G[use]), h[use]) if use.any() else None)
             if fallback:
-                res = self._fallback(B, nu, lo, hi, u_p, tol, 0, sub, box_ok=False)
-            elif sub is None:
-                res = self._solve_bounded(B, nu, target, 0.0, lo, hi, u_p, tol)
+                res = self._fallback(sub, 0, box_ok=False)
+            elif sub.rows is None:
+                res = self._solve_bounded(sub.replace(slack=0.0))
             else:
-                res = self._solve_rows(B, nu, target, lo, hi, u_p, tol, sub, box)
+                res = self._solve_rows(sub, box)
             iters += res.iterations
             gu = G @ res.u
             extra = (gu - h > row_tol) & ~use
@@ -490,109 +475,106 @@ class QPAllocator:
             res.u, res.status, res.residual, iters, res.method, feasible, viol, res.shortfall
         )
 
-    def _solve_rows(self, B, nu, target, lo, hi, u_p, tol, rows, box=None) -> AllocationResult:
+    def _solve_rows(self, p: AllocationProblem, box=None) -> AllocationResult:
         """Steps 3-5 with inequality rows (``box`` caches the box-only check across the
         rounds of one constraint generation)."""
-        G, h = rows
-        status, iters, _, x, *_ = self._run_osqp(B, target, lo, hi, u_p, rows)
+        B, lo, hi, tol = p.B, p.lo, p.hi, p.tol
+        G, h = p.rows
+        status, iters, _, x, *_ = self._run_osqp(p)
         if x is not None and status != -1:
-            exact = self._identified(B, nu, lo, hi, np.clip(x, lo, hi), rows, tol)
+            exact = self._identified(p, np.clip(x, lo, hi))
             if exact is not None:
-                return self._optimal(*exact[:2], iters, "osqp", exact[2], rows)
-        lp = min_residual_lp(B, target, lo, hi, G, h)
+                return self._optimal(p, *exact[:2], iters, "osqp", exact[2])
+        lp = min_residual_lp(B, p.target, lo, hi, G, h)
         if lp is not None:
             rho, u_lp, nit, _ = lp
             iters += nit
-            if residual(B, u_lp, nu) <= tol:
-                u, converged, it, *_ = active_set(
-                    B, self.weights, lo, hi, u_lp, 3 * self.num_inputs + 50, G, h
-                )
+            if p.residual(u_lp) <= tol:
+                limit = TOLERANCES.iteration_limit(self.num_inputs)
+                u, converged, it, *_ = active_set(B, self.weights, lo, hi, u_lp, limit, G, h)
                 iters += it
                 u = np.clip(u, lo, hi)
-                if converged and residual(B, u, nu) <= tol:
-                    return self._from_point(u, B, nu, iters, "active_set", lo, hi, rows)
-                viol = max(0.0, float(np.max(G @ u_lp - h)))
-                r = residual(B, u_lp, nu)
+                if converged and p.residual(u) <= tol:
+                    return self._from_point(p, u, iters, "active_set")
+                viol = p.violation(u_lp)
+                r = p.residual(u_lp)
                 return AllocationResult(
                     u_lp, "solver_inaccurate", r, iters, "active_set", r <= tol, viol
                 )
-        box_ok = within(u_p, lo, hi)
+        box_ok = within(p.start, lo, hi)
         if not box_ok:
             if box is not None and "ok" in box:
                 box_ok = box["ok"]
             else:
-                plain = min_residual_lp(B, target, lo, hi)
-                box_ok = plain is not None and residual(B, plain[1], nu) <= tol
+                plain = min_residual_lp(B, p.target, lo, hi)
+                box_ok = plain is not None and p.residual(plain[1]) <= tol
                 if box is not None:
                     box["ok"] = box_ok
-        return self._fallback(B, nu, lo, hi, u_p, tol, iters, rows, box_ok=box_ok)
+        return self._fallback(p, iters, box_ok=box_ok)
 
-    def _refine(self, B, nu, lo, hi, u0, tol, iters) -> AllocationResult:
-        """Exact QP optimum from a bounded ``u0`` with ``B u0 ~= nu`` (active set)."""
-        k = self.num_inputs
+    def _refine(self, p: AllocationProblem, u0: np.ndarray, iters: int) -> AllocationResult:
+        """Exact QP optimum (no rows) from a bounded ``u0`` with ``B u0 ~= nu`` (active set)."""
+        lo, hi = p.lo, p.hi
         # Snap near-active components onto their bounds (OSQP leaves them ~eps inside)
         # so the initial working set is right; u0 moves by at most that much.
-        snap = 1e-9 * max(1.0, float(np.max(np.abs(u0))))
+        snap = TOLERANCES.scaled(TOLERANCES.refine_snap, u0)
         u0 = np.where(u0 - lo <= snap, lo, np.where(hi - u0 <= snap, hi, u0))
         u, converged, it, at_lo, at_hi, _ = active_set(
-            B, self.weights, lo, hi, u0, max_iter=3 * k + 50
+            p.B, self.weights, lo, hi, u0, max_iter=TOLERANCES.iteration_limit(self.num_inputs)
         )
         iters += it
         if converged:
             # Optimal for the target B u0 (within tol of nu); move onto nu itself if the
             # same working set allows it.
-            cand = retarget(B, nu, self.weights, lo, hi, u, at_lo, at_hi)
-            if cand is not None and residual(B, cand, nu) < residual(B, u, nu):
+            cand = retarget(p.B, p.nu, self.weights, lo, hi, u, at_lo, at_hi)
+            if cand is not None and p.residual(cand) < p.residual(u):
                 u = cand
         u = np.clip(u, lo, hi)
-        r = residual(B, u, nu)
-        if r > tol:  # pragma: no cover - the active set keeps B u = B u0 to rounding
-            u, r = u0, residual(B, u0, nu)
+        r = p.residual(u)
+        if r > p.tol:  # pragma: no cover - the active set keeps B u = B u0 to rounding
+            u, r = u0, p.residual(u0)
         if converged:
-            return self._from_point(u, B, nu, iters, "active_set", lo, hi, None)
-        return AllocationResult(u, "solver_inaccurate", r, iters, "active_set", r <= tol)
+            return self._from_point(p, u, iters, "active_set")
+        return AllocationResult(u, "solver_inaccurate", r, iters, "active_set", r <= p.tol)
 
     def _fallback(
-        self, B, nu, lo, hi, u_p, tol, iters, rows, *, box_ok: bool = False
+        self, p: AllocationProblem, iters: int, *, box_ok: bool = False
     ) -> AllocationResult:
-        """Step 5: no ``u`` meets ``B u = nu`` within the box (and rows)."""
+        """Step 5: no ``u`` meets ``B u = nu`` within the box (and rows); ``p.start``
+        warm-starts the bounded least squares when no earlier answer does."""
         self._ws = None
+        B, nu, lo, hi, tol, rows = p.B, p.nu, p.lo, p.hi, p.tol, p.rows
+        w, v, pri = self.weights, self._fb_v, self.priorities
         if rows is None:
-            relaxed = relaxed_solve(
-                B, nu, self.weights, self._fb_v, self.priorities, lo, hi, tol, self._fb_y
-            )
+            relaxed = relaxed_solve(B, nu, w, v, pri, lo, hi, tol, self._fb_y)
             if relaxed is not None:
                 u, self._fb_y, it = relaxed
                 return relaxed_result(B, nu, np.clip(u, lo, hi), tol, iters + it, None, False)
             self._fb_y = None
         else:
             G, h = rows
-            out = relaxed_rows_solve(B, nu, self.weights, self._fb_v, self.priorities, lo, hi, G, h)
+            out = relaxed_rows_solve(B, nu, w, v, pri, lo, hi, G, h)
             if out is not None:
                 out = (*out, True)
             else:
-                row_tol = 1e-9 * max(1.0, float(np.max(np.abs(h))))
-                out = prioritised_solve(
-                    B, nu, self.weights, self._fb_v, self.priorities, lo, hi, G, h, tol, row_tol
-                )
+                out = prioritised_solve(B, nu, w, v, pri, lo, hi, G, h, tol, p.row_tol)
             if out is not None:
                 result = relaxed_result(B, nu, out[0], tol, iters + out[1], rows, box_ok)
                 return result if out[2] else replace_status(result, "solver_inaccurate")
         # Warm start from the previous fallback answer: in a saturated stretch of a
         # rollout the active bounds barely change, so a few iterations suffice.
-        u0 = u_p if self._fb_u is None else self._fb_u
+        u0 = p.start if self._fb_u is None else self._fb_u
         # An unconverged WLS answer (iteration cap) is still a bounded best effort.
-        u, _, it = wls_active_set(
-            B, nu, self.weights, self._fb_v, lo, hi, u0, max_iter=3 * self.num_inputs + 50
-        )
+        limit = TOLERANCES.iteration_limit(self.num_inputs)
+        u, _, it = wls_active_set(B, nu, w, v, lo, hi, u0, max_iter=limit)
         iters += it
         method = "wls"
         if not np.isfinite(u).all():  # pragma: no cover - only with absurd data scales
-            u, method = u_p, "clip"
+            u, method = p.start, "clip"
         u = np.clip(u, lo, hi)
         self._fb_u = u.copy()  # the caller may modify the returned array
-        r = residual(B, u, nu)
-        viol = 0.0 if rows is None else max(0.0, float(np.max(rows[0] @ u - rows[1])))
+        r = p.residual(u)
+        viol = p.violation(u)
         # Infeasibility was established before getting here, so r <= tol should not
         # happen; if it does, do not claim infeasibility.
         status = "infeasible" if r > tol else "solver_inaccurate"
