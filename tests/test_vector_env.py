@@ -149,8 +149,9 @@ def test_bad_arguments_and_actions():
 def test_batched_model_and_pinv_equal_the_single_ones():
     from swarm_env.allocation import allocate
     from swarm_env.core.model import SwarmModel
-    from swarm_env.core.sliding import SlidingController
-    from swarm_env.envs.batched_model import BatchedSwarmModel, batched_pinv, batched_sliding_nu
+    from swarm_env.core.sliding import SlidingController, output_errors, sliding_law
+    from swarm_env.envs.batched_model import BatchedSwarmModel, batched_pinv
+    from swarm_env.envs.batched_task import BatchedReference
     from swarm_env.envs.tasks import circle_task
 
     task = circle_task(num_members=7, dim=3)
@@ -165,15 +166,14 @@ def test_batched_model_and_pinv_equal_the_single_ones():
     assert ok.all()
     ref = task.make_reference(1.0, task.potential_target)
     samples = [ref.sample(0.3 * i) for i in range(16)]
-    nu_b = batched_sliding_nu(
-        ev_b,
+    ref_b = BatchedReference(
         np.array([s.center for s in samples]),
         np.array([s.center_rate for s in samples]),
         np.array([s.center_accel for s in samples]),
         np.ones(16),
         np.full(16, task.potential_target),
-        task.gains,
     )
+    nu_b = sliding_law(task.gains, output_errors(ev_b, ref_b), ev_b.drift, ref_b)[0]
     ctrl = SlidingController(task.gains)
     for i in range(16):
         ev = single.evaluate(x[i], v[i])

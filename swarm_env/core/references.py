@@ -69,13 +69,29 @@ class Circle:
         _finite("angular_rate", self.angular_rate)
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        ang = self.angle(t)
+        return self.at_angle(math.cos(ang), math.sin(ang))
+
+    def angle(self, t: float | np.ndarray) -> float | np.ndarray:
+        """``w t + phase`` (rad) at ``t`` (s; a float or an array)."""
+        return self.angular_rate * t + self.phase
+
+    def at_angle(
+        self, cos: float | np.ndarray, sin: float | np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, rate and acceleration where the angle has this cosine and sine.
+
+        Floats give (dim,) arrays; (N,) arrays (one angle per swarm) give (N, dim) ones.
+        """
         w, r = self.angular_rate, self.radius
-        ang = w * t + self.phase
-        c, s = math.cos(ang), math.sin(ang)
-        pos, vel, acc = np.zeros(self.dim), np.zeros(self.dim), np.zeros(self.dim)
-        pos[:2] = (self.center[0] + r * c, self.center[1] + r * s)
-        vel[:2] = (-r * w * s, r * w * c)
-        acc[:2] = (-r * w * w * c, -r * w * w * s)
+        shape = np.shape(cos) + (self.dim,)
+        pos, vel, acc = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+        pos[..., 0] = self.center[0] + r * cos
+        pos[..., 1] = self.center[1] + r * sin
+        vel[..., 0] = -r * w * sin
+        vel[..., 1] = r * w * cos
+        acc[..., 0] = -r * w * w * cos
+        acc[..., 1] = -r * w * w * sin
         return pos, vel, acc
 
 

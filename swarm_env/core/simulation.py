@@ -41,12 +41,54 @@ __all__ = [
     "INTEGRATORS",
     "ALLOCATION_METHODS",
     "SafetyConfig",
+    "rk4_step",
 ]
 
 INTEGRATORS = ("rk4", "euler")
 #: Below this many forces the safety rows go to the allocation as a dense array.
 DENSE_ROWS_BELOW = 128
 ALLOCATION_METHODS = ("pinv", "qp")
+
+
+def rk4_step(
+    x: np.ndarray,
+    v: np.ndarray,
+    dt: float,
+    a0: np.ndarray,
+    acceleration: Callable[[np.ndarray, np.ndarray, float], np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One classical RK4 step of ``x' = v, v' = a`` with the force held over the step.
+
+    Shared by :class:`SwarmSimulation` and the batched env, so that both integrate alike.
+
+    Parameters
+    ----------
+    x, v : (..., M, n) arrays
+        Positions (m) and velocities (m/s) at the step's start ``t`` (any leading axes).
+    dt : float, s
+    a0 : (..., M, n) array
+        The acceleration at ``(x, v)`` and ``t``, m/s^2 (the first stage).
+    acceleration : callable ``(x, v, tau) -> (..., M, n)``
+        The acceleration at a stage state and time ``t + tau`` (``tau`` is ``dt / 2``
+        twice, then ``dt``).
+
+    Returns
+    -------
+    x, v : (..., M, n) arrays
+        The state at ``t + dt``.
+    a_end : (..., M, n) array
+        The last stage's acceleration (at the Euler-predicted end state).
+    """
+    k1v, k1x = a0, v
+    k2v = acceleration(x + dt / 2 * k1x, v + dt / 2 * k1v, dt / 2)
+    k2x = v + dt / 2 * k1v
+    k3v = acceleration(x + dt / 2 * k2x, v + dt / 2 * k2v, dt / 2)
+    k3x = v + dt / 2 * k2v
+    k4v = acceleration(x + dt * k3x, v + dt * k3v, dt)
+    k4x = v + dt * k3v
+    x_new = x + dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
+    v_new = v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+    return x_new, v_new, k4v
 
 
 @dataclass(frozen=True)
@@ -73,8 +115,17 @@ class SinusoidalDisturbance:
         object.__setattr__(self, "_unit", d / norm)
 
     def __call__(self, t: float, num_members: int) -> np.ndarray:
-        mag = self.amplitude * math.sin(self.angular_rate * t + self.phase)
-        return np.tile(mag * self._unit, (num_members, 1))
+        return np.tile(self.vectors(math.sin(self.angle(t))), (num_members, 1))
+
+    def angle(self, t: float | np.ndarray) -> float | np.ndarray:
+        """``angular_rate t + phase`` (rad) at ``t`` (s; a float or an array)."""
+        return self.angular_rate * t + self.phase
+
+    def vectors(self, sin: float | np.ndarray) -> np.ndarray:
+        """The force on one member, N, where ``sin(angle)`` is ``sin``: (n,) for a float,
+        (N, n) for an (N,) array (one time per swarm)."""
+        mag = self.amplitude * np.asarray(sin)
+        return mag[..., None] * self._unit
 
 
 @dataclass(frozen=True)
@@ -289,18 +340,9 @@ class SwarmSimulation:
             x = x + dt * v
             self.end_acceleration = a0
         else:
-            dm = self.disturbance_at(t + dt / 2)
-            d1 = self.disturbance_at(t + dt)
-            k1v, k1x = a0, v
-            k2v = acc(x + dt / 2 * k1x, v + dt / 2 * k1v, u, dm)
-            k2x = v + dt / 2 * k1v
-            k3v = acc(x + dt / 2 * k2x, v + dt / 2 * k2v, u, dm)
-            k3x = v + dt / 2 * k2v
-            k4v = acc(x + dt * k3x, v + dt * k3v, u, d1)
-            k4x = v + dt * k3v
-            x = x + dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
-            v = v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
-            self.end_acceleration = k4v
+            x, v, self.end_acceleration = rk4_step(
+                x, v, dt, a0, lambda xs, vs, tau: acc(xs, vs, u, self.disturbance_at(t + tau))
+            )
         self.x, self.v, self.t = x, v, t + dt
         return a0
 

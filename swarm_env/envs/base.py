@@ -25,15 +25,22 @@ from swarm_env.core.references import Reference, ReferenceSample
 from swarm_env.envs.adapters import ActionController, CachingReference, CachingSwarmModel
 from swarm_env.envs.expert import ExpertSpec
 from swarm_env.envs.observation import OBS_BOUND, ObservationLayout
+from swarm_env.envs.reward import (
+    end_of_episode,
+    force_summary,
+    force_terms,
+    squared_norm,
+    state_terms,
+    total_reward,
+)
 from swarm_env.envs.spec import (
     ACTION_MODES,
-    BOUND_REF,
     CONTROL_HZ,
     DEFAULT_REWARD_WEIGHTS,
-    EPISODE_SECONDS,
     RENDER_MODES,
     PlantStep,
     TaskSpec,
+    scale_action,
 )
 from swarm_env.validation import check_options, choice, positive_float
 
@@ -70,6 +77,8 @@ class SwarmEnvBase(gym.Env):
         nu per unit action in virtual mode (m/s^2, 1/s, m^2/s^2).
     residual_scale : (n + 2,) array
         nu per unit action added to the sliding controller's in residual mode.
+    command_scale : (n + 2,) array
+        The one of the two the action mode uses (:func:`~swarm_env.envs.spec.scale_action`).
     length_scale, speed_scale : float
         L (m) and V (m/s) of the relative member positions and velocities.
     observation_names : list of str
@@ -122,7 +131,7 @@ class SwarmEnvBase(gym.Env):
         self.observation_space = spaces.Box(
             -OBS_BOUND, OBS_BOUND, shape=(self.layout.size,), dtype=np.float32
         )
-        self._command_scale = (
+        self.command_scale = (
             self.action_scale if self.action_mode == "virtual" else self.residual_scale
         )
         self._controller = ActionController(task.gains, self.action_mode, n + 2)
@@ -190,28 +199,17 @@ class SwarmEnvBase(gym.Env):
         """Observation at the current state (layout: :mod:`swarm_env.envs.observation`)."""
         ev, ref = self._ev, self._ref
         assert ev is not None and ref is not None
-        out = ev.outputs
-        lay = self.layout
-        n = self.dim
-        obs = np.empty(lay.size)  # raw values, scaled by the layout's gain
-        obs[:n] = self._e
-        obs[n : 2 * n] = out.center_velocity - ref.center_rate
-        obs[2 * n] = out.temperature - ref.temperature
-        obs[2 * n + 1] = out.potential - ref.potential
-        obs[2 * n + 2] = out.potential_rate - ref.potential_rate
-        obs[2 * n + 3 : 3 * n + 3] = ref.center_accel
-        obs[3 * n + 3] = ref.temperature_rate
-        obs[3 * n + 4] = ref.potential_accel
-        obs[lay.drift] = ev.drift
-        obs[lay.targets] = self._targets
-        phase = self.task.phase_rate * self._t
-        obs[lay.phase] = (math.cos(phase), math.sin(phase))
-        obs[lay.time] = self._t / EPISODE_SECONDS
-        bound = self._bound_at(self._t)
-        obs[lay.bound] = 0.0 if bound is None else BOUND_REF / bound
-        np.subtract(self._x, out.center, out=obs[lay.positions].reshape(self._x.shape))
-        np.subtract(self._v, out.center_velocity, out=obs[lay.velocities].reshape(self._v.shape))
-        return lay.finish(obs)
+        return self.layout.observe(
+            ev.outputs,
+            ev.drift,
+            ref,
+            self._targets,
+            self._x,
+            self._v,
+            self._t,
+            self.task.phase_rate,
+            self._bound_at(self._t),
+        )
 
     def _sync_state(self) -> bool:
         """Read the plant state, evaluate the model there and sample the reference.
@@ -228,7 +226,7 @@ class SwarmEnvBase(gym.Env):
         ref = self._reference.sample(t)
         self._x, self._v, self._t, self._ev, self._ref = x, v, t, ev, ref
         e = ev.outputs.center - ref.center
-        self._e, self._e2 = e, float(e @ e)
+        self._e, self._e2 = e, squared_norm(e)
         self._min_dist = ev.min_distance  # pair distances come with the interaction
         return True
 
@@ -268,7 +266,16 @@ class SwarmEnvBase(gym.Env):
         return self._controller.base.compute(self._ev, self._ref).nu
 
     # ------------------------------------------------------------------ gym API
-    def _check_options(self, options: Mapping[str, Any] | None) -> dict[str, Any]:
+    def check_reset_options(self, options: Mapping[str, Any] | None) -> dict[str, Any]:
+        """``options`` of :meth:`reset` checked and converted (a new dict).
+
+        Raises
+        ------
+        TypeError
+            For an unknown key (the valid ones are listed).
+        ValueError
+            For a value of the wrong shape, or not finite / not positive.
+        """
         opts = dict(options or {})
         check_options("reset", opts, ["x", "v", "temperature_target", "potential_target"])
         shape = (self.num_members, self.dim)
@@ -297,7 +304,7 @@ class SwarmEnvBase(gym.Env):
         """Start an episode; see the class docstring for the options."""
         super().reset(seed=seed)
         self._obs = None  # a failed reset leaves no episode to step
-        opts = self._check_options(options)
+        opts = self.check_reset_options(options)
         if "x" in opts and "v" in opts:
             x0, v0 = opts["x"], opts["v"]
         else:
@@ -341,9 +348,7 @@ class SwarmEnvBase(gym.Env):
                 f"action must be finite; got {a[bad].tolist()} at index {bad.tolist()} "
                 f"(allowed: finite values, clipped to [-1, 1])"
             )
-        # out-of-range actions are clipped (documented)
-        np.minimum(np.maximum(a, -1.0, out=a), 1.0, out=a)
-        return np.multiply(self._command_scale, a, out=a)
+        return scale_action(a, self.command_scale)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Advance one control tick (1/60 s); see the class docstring."""
@@ -373,28 +378,22 @@ class SwarmEnvBase(gym.Env):
         info = self._state_info()  # after a failure: the last finite state
         if reason is None:
             ev = self._ev
-            assert ev is not None
+            assert ev is not None and self._ref is not None
             out = ev.outputs
-            t_des, j_des = self._targets
-            terms["center"] = -w["center"] * self._e2
-            terms["temperature"] = -w["temperature"] * (out.temperature - t_des) ** 2
-            terms["potential"] = -w["potential"] * ((out.potential - j_des) / j_des) ** 2
-            if self._closest(plant) < self.collision_distance:
-                reason = "collision"
-            else:
-                far = self._x - self._ref.center
-                if float(np.einsum("ij,ij->i", far, far).max()) > self.arena_radius**2:
-                    reason = "escape"
+            terms.update(state_terms(w, self._e2, out.temperature, out.potential, *self._targets))
+            collision, escape = end_of_episode(
+                self._closest(plant),
+                self.collision_distance,
+                self._x,
+                self._ref.center,
+                self.arena_radius,
+            )
+            reason = "collision" if collision else "escape" if escape else None
             self._obs = self._observe()
         if plant is not None:
-            u = plant.u
-            effort = float(np.einsum("ij,ij->", u, u))
-            max_u = float(np.abs(u).max())
-            saturated = plant.bound is not None and max_u >= plant.bound * (1.0 - 1e-9)
+            effort, max_u, saturated = force_summary(plant.u, plant.bound)
             infeasible = not plant.allocation.feasible
-            terms["effort"] = -w["effort"] * effort
-            terms["saturation"] = -w["saturation"] * float(saturated)
-            terms["infeasible"] = -w["infeasible"] * float(infeasible)
+            terms.update(force_terms(w, effort, saturated, infeasible))
             min_bound: float | None = None
             if self.compute_min_bound:
                 min_bound = float(min_feasible_bound(plant.effectiveness, plant.nu))
@@ -422,7 +421,7 @@ class SwarmEnvBase(gym.Env):
         terminated = reason is not None
         if terminated:
             terms["termination"] = -w["termination"]
-        reward = sum(terms.values())
+        reward = total_reward(terms, w)
         info["collision"] = reason == "collision"
         info["escaped"] = reason == "escape"
         info["termination"] = reason

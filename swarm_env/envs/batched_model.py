@@ -1,11 +1,12 @@
-"""The swarm model, sliding laws and pinv allocation on a batch of N swarms as arrays.
+"""The swarm model and pinv allocation on a batch of N swarms as arrays.
 
 Batched counterparts of :class:`~swarm_env.core.model.SwarmModel` (outputs, interaction,
-drift, B), :class:`~swarm_env.core.sliding.SlidingController` and the pseudo-inverse
-allocation, with the same formulas in the same order, for
-:class:`~swarm_env.envs.vector.PointMassVectorEnv`. Every array has a leading batch
-axis N: states ``(N, M, n)``, outputs ``(N, n)`` or ``(N,)``, B ``(N, n + 2, n M)``.
-Tests hold them to the single-swarm versions (``tests/test_vector_env.py``).
+drift, B) and of the pseudo-inverse allocation, with the same formulas in the same order,
+for :class:`~swarm_env.envs.vector.PointMassVectorEnv` (the sliding laws, the RK4 step,
+the observation and the reward it shares with the single env as functions that take a
+batch). Every array has a leading batch axis N: states ``(N, M, n)``, outputs ``(N, n)``
+or ``(N,)``, B ``(N, n + 2, n M)``. Tests hold them to the single-swarm versions
+(``tests/test_vector_env.py``).
 """
 
 from __future__ import annotations
@@ -14,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm_env.core.params import ControllerGains, SwarmParams
+from swarm_env.core.params import SwarmParams
 
-__all__ = ["BatchedEvaluation", "BatchedSwarmModel", "batched_pinv", "batched_sliding_nu"]
+__all__ = ["BatchedEvaluation", "BatchedSwarmModel", "batched_pinv"]
 
 
 @dataclass
@@ -134,42 +135,6 @@ class BatchedSwarmModel:
             min_distance,
             coincident,
         )
-
-
-def batched_sliding_nu(
-    ev: BatchedEvaluation,
-    ref_center: np.ndarray,
-    ref_rate: np.ndarray,
-    ref_accel: np.ndarray,
-    temperature_target: np.ndarray,
-    potential_target: np.ndarray,
-    gains: ControllerGains,
-) -> np.ndarray:
-    """The sliding laws (19)-(27) for N swarms with constant T_des, J_des: nu (N, n + 2).
-
-    ``ref_*`` are the reference center, its rate and acceleration, (N, n); the targets
-    (N,). Same formulas as :meth:`SlidingController.compute`.
-    """
-    g = gains
-    n = ev.center.shape[1]
-    drift = ev.drift
-    e = ev.center - ref_center
-    de = ev.center_velocity - ref_rate
-    s_c = de + g.center_lambda * e
-    nu = np.empty((e.shape[0], n + 2))
-    nu[:, :n] = -(drift[:, :n] + g.center_lambda * de - ref_accel) - g.center_gain * np.clip(
-        s_c / g.center_layer, -1.0, 1.0
-    )
-    s_t = ev.temperature - temperature_target
-    nu[:, n] = -(drift[:, n] - 0.0) - g.temperature_gain * np.clip(
-        s_t / g.temperature_layer, -1.0, 1.0
-    )
-    dj = ev.potential_rate - 0.0
-    s_j = dj + g.potential_lambda * (ev.potential - potential_target)
-    nu[:, n + 1] = -(drift[:, n + 1] + g.potential_lambda * dj - 0.0) - (
-        g.potential_gain * np.clip(s_j / g.potential_layer, -1.0, 1.0)
-    )
-    return nu
 
 
 def batched_pinv(

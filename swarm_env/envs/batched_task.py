@@ -2,14 +2,17 @@
 
 :class:`BatchedTask` reads a :class:`~swarm_env.envs.spec.TaskSpec` built by
 :mod:`swarm_env.envs.tasks` and evaluates, for a vector of times ``t`` (N,), the
-reference center with its derivatives, the disturbance and the bound with the same
-formulas as :class:`~swarm_env.core.references.Circle`,
+reference (the center and its derivatives by
+:meth:`~swarm_env.core.references.Circle.at_angle`, the circle's own formula), the
+disturbance and the bound with the same formulas as
 :class:`~swarm_env.core.simulation.SinusoidalDisturbance` and
 :class:`~swarm_env.core.simulation.BoundSchedule`. A disturbance of another type is
 evaluated swarm by swarm through its own ``__call__``.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -19,7 +22,25 @@ from swarm_env.envs.spec import TaskSpec
 from swarm_env.envs.tasks import CircleReference, RegulationReference
 from swarm_env.errors import InvalidValueError
 
-__all__ = ["BatchedTask"]
+__all__ = ["BatchedReference", "BatchedTask"]
+
+
+@dataclass(frozen=True)
+class BatchedReference:
+    """:class:`~swarm_env.core.references.ReferenceSample` of N swarms (fields batched).
+
+    The tasks' temperature and potential references are constant (their targets), so
+    their derivatives are zero.
+    """
+
+    center: np.ndarray  # (N, n), m
+    center_rate: np.ndarray  # (N, n), m/s
+    center_accel: np.ndarray  # (N, n), m/s^2
+    temperature: np.ndarray  # (N,), T_des
+    potential: np.ndarray  # (N,), J_des
+    temperature_rate: float = 0.0
+    potential_rate: float = 0.0
+    potential_accel: float = 0.0
 
 
 class BatchedTask:
@@ -45,40 +66,26 @@ class BatchedTask:
                 f"the batched env supports the circle and regulation tasks of "
                 f"swarm_env.envs.tasks, got a reference maker {type(maker).__name__}"
             )
-        dist = task.disturbance
-        self._sine: tuple[float, float, float, np.ndarray] | None = None
-        if isinstance(dist, SinusoidalDisturbance):
-            d = np.asarray(dist.direction, dtype=float)
-            unit = d / float(np.linalg.norm(d))
-            self._sine = (dist.amplitude, dist.angular_rate, dist.phase, unit)
         self._bounds: BoundSchedule | None = task.bounds
 
-    def reference(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Desired center, its rate and acceleration at ``t``, each (N, n)."""
-        size = (t.shape[0], self.dim)
-        pos, vel, acc = np.zeros(size), np.zeros(size), np.zeros(size)
+    def reference(self, t: np.ndarray, targets: np.ndarray) -> BatchedReference:
+        """The reference at ``t`` (N,) with the episodes' ``targets`` (N, 2): T_des, J_des."""
         c = self.circle
         if c is not None:
-            w, r = c.angular_rate, c.radius
-            ang = w * t + c.phase
-            cos, sin = np.cos(ang), np.sin(ang)
-            pos[:, 0] = c.center[0] + r * cos
-            pos[:, 1] = c.center[1] + r * sin
-            vel[:, 0] = -r * w * sin
-            vel[:, 1] = r * w * cos
-            acc[:, 0] = -r * w * w * cos
-            acc[:, 1] = -r * w * w * sin
-        return pos, vel, acc
+            ang = c.angle(t)
+            pos, vel, acc = c.at_angle(np.cos(ang), np.sin(ang))
+        else:
+            size = (t.shape[0], self.dim)
+            pos, vel, acc = np.zeros(size), np.zeros(size), np.zeros(size)
+        return BatchedReference(pos, vel, acc, targets[:, 0], targets[:, 1])
 
     def disturbance(self, t: np.ndarray) -> np.ndarray | None:
         """d(t) as (N, 1, n) (the same on every member) or (N, M, n); None without one."""
         dist = self.task.disturbance
         if dist is None:
             return None
-        if self._sine is not None:
-            amp, rate, phase, unit = self._sine
-            mag = amp * np.sin(rate * t + phase)
-            return (mag[:, None] * unit)[:, None, :]
+        if isinstance(dist, SinusoidalDisturbance):
+            return dist.vectors(np.sin(dist.angle(t)))[:, None, :]
         return np.stack([dist(float(ti), self.num_members) for ti in t])
 
     def bound(self, t: np.ndarray) -> np.ndarray | None:

@@ -45,11 +45,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from swarm_env.core.params import ControllerGains
-from swarm_env.envs.spec import TaskSpec
+from swarm_env.core.sliding import output_errors, sliding_law
+from swarm_env.envs.spec import BOUND_REF, EPISODE_SECONDS, TaskSpec
 
 __all__ = ["OBS_BOUND", "ObservationLayout", "sliding_nu"]
 
@@ -202,6 +204,66 @@ class ObservationLayout:
         names += ["sliding_temperature", "sliding_potential"]
         return names
 
+    def observe(
+        self,
+        out: Any,
+        drift: np.ndarray,
+        ref: Any,
+        targets: Any,
+        x: np.ndarray,
+        v: np.ndarray,
+        t: Any,
+        phase_rate: float,
+        bound: Any,
+    ) -> np.ndarray:
+        """The observation of one swarm or a batch (a leading axis N on every argument).
+
+        Parameters
+        ----------
+        out : SwarmOutputs or an object with its fields
+            ``center``, ``center_velocity`` (..., n); ``temperature``, ``potential``,
+            ``potential_rate`` (...).
+        drift : (..., n + 2) array
+            The model's drift terms.
+        ref : ReferenceSample or an object with its fields
+            The reference at ``t`` (arrays (..., n) and scalars or (...) arrays).
+        targets : (..., 2) array or pair
+            The episode's T_des, J_des.
+        x, v : (..., M, n) arrays
+            Member positions (m) and velocities (m/s).
+        t : float or (...) array, s
+        phase_rate : float, rad/s
+        bound : float, (...) array or None
+            U(t), N (None when unbounded).
+
+        Returns
+        -------
+        (..., size) float32 array
+        """
+        n = self.dim
+        batch = np.shape(t)
+        obs = np.empty(batch + (self.size,))  # raw values, scaled by finish()
+        (
+            obs[..., :n],
+            obs[..., n : 2 * n],
+            obs[..., 2 * n],
+            obs[..., 2 * n + 1],
+            obs[..., 2 * n + 2],
+        ) = output_errors(out, ref)
+        obs[..., 2 * n + 3 : 3 * n + 3] = ref.center_accel
+        obs[..., 3 * n + 3] = ref.temperature_rate
+        obs[..., 3 * n + 4] = ref.potential_accel
+        obs[..., self.drift] = drift
+        obs[..., self.targets] = targets
+        phase = phase_rate * t
+        obs[..., self.phase.start] = np.cos(phase)
+        obs[..., self.phase.start + 1] = np.sin(phase)
+        obs[..., self.time] = t / EPISODE_SECONDS
+        obs[..., self.bound] = 0.0 if bound is None else BOUND_REF / bound
+        obs[..., self.positions] = (x - out.center[..., None, :]).reshape(batch + (-1,))
+        obs[..., self.velocities] = (v - out.center_velocity[..., None, :]).reshape(batch + (-1,))
+        return self.finish(obs)
+
     def finish(self, raw: np.ndarray) -> np.ndarray:
         """Fill the sliding entries, scale raw values (last axis = entries) in place and
         return them as float32. Every other entry must hold its raw value."""
@@ -237,24 +299,23 @@ def sliding_nu(obs: np.ndarray, layout: ObservationLayout, gains: ControllerGain
     """
     o = np.asarray(obs, dtype=np.float64)
     n = layout.dim
-    g = gains
     ref = o[..., layout.reference] * layout.action_scale
+    errors = (
+        o[..., layout.center_error],
+        o[..., layout.center_error_rate],
+        o[..., layout.temperature_error] * layout.temperature_scale,
+        o[..., layout.potential_error] * layout.potential_scale,
+        o[..., layout.potential_rate_error] * layout.potential_scale,
+    )
+    derivatives = _ReferenceDerivatives(ref[..., :n], ref[..., n], ref[..., n + 1])
     drift = o[..., layout.drift] * layout.action_scale
-    e = o[..., layout.center_error]
-    de = o[..., layout.center_error_rate]
-    s_c = de + g.center_lambda * e
-    nu = np.empty(o.shape[:-1] + (n + 2,))
-    nu[..., :n] = -(drift[..., :n] + g.center_lambda * de - ref[..., :n]) - g.center_gain * np.clip(
-        s_c / g.center_layer, -1.0, 1.0
-    )
-    s_t = o[..., layout.temperature_error] * layout.temperature_scale
-    nu[..., n] = -(drift[..., n] - ref[..., n]) - g.temperature_gain * np.clip(
-        s_t / g.temperature_layer, -1.0, 1.0
-    )
-    j_err = o[..., layout.potential_error] * layout.potential_scale
-    dj = o[..., layout.potential_rate_error] * layout.potential_scale
-    s_j = dj + g.potential_lambda * j_err
-    nu[..., n + 1] = -(drift[..., n + 1] + g.potential_lambda * dj - ref[..., n + 1]) - (
-        g.potential_gain * np.clip(s_j / g.potential_layer, -1.0, 1.0)
-    )
-    return nu
+    return sliding_law(gains, errors, drift, derivatives)[0]
+
+
+@dataclass(frozen=True)
+class _ReferenceDerivatives:
+    """The reference derivatives the laws read, as observed."""
+
+    center_accel: np.ndarray
+    temperature_rate: np.ndarray
+    potential_accel: np.ndarray

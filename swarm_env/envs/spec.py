@@ -25,6 +25,7 @@ __all__ = [
     "RENDER_MODES",
     "PlantStep",
     "TaskSpec",
+    "scale_action",
 ]
 
 #: Control rate of both environments, Hz: one env step = one control tick = 1/60 s.
@@ -49,6 +50,25 @@ DEFAULT_REWARD_WEIGHTS: Mapping[str, float] = {
 BOUND_REF = 10.0
 #: Member colours (matplotlib tab10, RGB 0-255), cycled.
 PALETTE = TAB10
+
+
+def scale_action(action: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """The command of normalised actions: clipped to [-1, 1] (documented), times ``scale``.
+
+    Parameters
+    ----------
+    action : (..., n + 2) float64 array
+        Finite actions (one env's or a batch); overwritten with the result.
+    scale : (n + 2,) array
+        nu per unit action (the env's ``command_scale``).
+
+    Returns
+    -------
+    (..., n + 2) array
+        ``action`` itself.
+    """
+    np.minimum(np.maximum(action, -1.0, out=action), 1.0, out=action)
+    return np.multiply(scale, action, out=action)
 
 
 @dataclass(frozen=True)

@@ -5,8 +5,14 @@ vectorization_mode="vector_entry_point", **kwargs)`` returns it. Sub-env ``i`` a
 ``reset(seed=s)`` is the single env (``gymnasium.make(..., **kwargs)``) after
 ``reset(seed=s + i)``, step for step: the same initial-state draw from its own seeded
 generator, the same model, sliding laws, allocation, RK4 step, reward, termination,
-time limit and observation, evaluated for all N swarms at once
-(:mod:`~swarm_env.envs.batched_model`, :mod:`~swarm_env.envs.batched_task`). The
+time limit and observation, evaluated for all N swarms at once. The sliding laws
+(:func:`~swarm_env.core.sliding.sliding_law`), the RK4 step
+(:func:`~swarm_env.core.simulation.rk4_step`), the observation
+(:meth:`~swarm_env.envs.observation.ObservationLayout.observe`), the reward terms and the
+episode-end tests (:mod:`~swarm_env.envs.reward`) and the action scaling
+(:func:`~swarm_env.envs.spec.scale_action`) are the single env's own functions, called
+on arrays with a leading axis N; the model and the task's time signals are batched in
+:mod:`~swarm_env.envs.batched_model` and :mod:`~swarm_env.envs.batched_task`. The
 allocation solves the pseudo-inverse for the whole batch and calls each sub-env's own
 warm-started :class:`~swarm_env.allocation.QPAllocator` only where that answer breaks
 the force bound (or B is rank deficient), as the single env's allocator does on its
@@ -35,11 +41,22 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from swarm_env.allocation import DEFAULT_TOL, PINV_RCOND, QPAllocator, allocate
-from swarm_env.envs.batched_model import BatchedSwarmModel, batched_pinv, batched_sliding_nu
-from swarm_env.envs.batched_task import BatchedTask
+from swarm_env.core.simulation import rk4_step
+from swarm_env.core.sliding import output_errors, sliding_law
+from swarm_env.envs.batched_model import BatchedSwarmModel, batched_pinv
+from swarm_env.envs.batched_task import BatchedReference, BatchedTask
 from swarm_env.envs.expert import ExpertSpec
 from swarm_env.envs.point_mass import EnergeticSwarmPointMassEnv
-from swarm_env.envs.spec import BOUND_REF, EPISODE_SECONDS, MAX_EPISODE_STEPS
+from swarm_env.envs.reward import (
+    FORCE_TERMS,
+    end_of_episode,
+    force_summary,
+    force_terms,
+    squared_norm,
+    state_terms,
+    total_reward,
+)
+from swarm_env.envs.spec import MAX_EPISODE_STEPS, scale_action
 from swarm_env.errors import InvalidValueError
 from swarm_env.validation import choice, positive_int
 
@@ -114,9 +131,9 @@ class PointMassVectorEnv(VectorEnv):
         self.observation_names = env.observation_names
         self._model = BatchedSwarmModel(task.params)
         self._signals = BatchedTask(task)
-        self._command_scale = env._command_scale
-        self._arena2 = env.arena_radius**2
-        self._collision = env.collision_distance
+        self.command_scale = env.command_scale
+        self.arena_radius = env.arena_radius
+        self.collision_distance = env.collision_distance
         n_env, m, n = self.num_envs, self.num_members, self.dim
         self._rngs: list[np.random.Generator | None] = [None] * n_env
         self._qp: list[QPAllocator | None] = [None] * n_env
@@ -126,7 +143,7 @@ class PointMassVectorEnv(VectorEnv):
         self._steps = np.zeros(n_env, dtype=np.int64)
         self._targets = np.zeros((n_env, 2))
         self._ev: Any = None
-        self._ref: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._ref: BatchedReference | None = None
         self._obs = np.zeros((n_env, self.layout.size), dtype=np.float32)
         self._ended = np.zeros(n_env, dtype=bool)  # ended last step (NEXT_STEP: reset now)
         self._started = False
@@ -160,7 +177,7 @@ class PointMassVectorEnv(VectorEnv):
             seeds = list(seed)
             if len(seeds) != n_env:
                 raise InvalidValueError(f"seed must list {n_env} seeds, got {len(seeds)}")
-        opts = self.template._check_options(opts)
+        opts = self.template.check_reset_options(opts)
         self._reset_envs(np.flatnonzero(mask), seeds, opts)
         self._started = True
         info = self._state_info(mask)
@@ -202,7 +219,7 @@ class PointMassVectorEnv(VectorEnv):
             self._ev = ev
         else:
             self._merge(ev, idx)
-        self._ref = self._signals.reference(self._t)
+        self._ref = self._signals.reference(self._t, self._targets)
         self._obs[idx] = self._observe()[idx]
 
     def _finite(self, ev: Any) -> np.ndarray:
@@ -228,7 +245,7 @@ class PointMassVectorEnv(VectorEnv):
         if not self._started:
             raise RuntimeError("call reset() before step()")
         n_env, n = self.num_envs, self.dim
-        a = np.asarray(actions, dtype=np.float64)
+        a = np.array(actions, dtype=np.float64)  # a copy: scaled in place below
         if a.shape != (n_env, n + 2):
             raise InvalidValueError(f"actions must have shape ({n_env}, {n + 2}), got {a.shape}")
         resetting = self._ended.copy()
@@ -244,7 +261,7 @@ class PointMassVectorEnv(VectorEnv):
                 f"actions must be finite; got non-finite values at (sub-env, index) "
                 f"{bad.tolist()} (allowed: finite values, clipped to [-1, 1])"
             )
-        command = np.clip(a, -1.0, 1.0) * self._command_scale
+        command = scale_action(a, self.command_scale)
         with np.errstate(all="ignore"):
             out = self._advance(command)
         obs, reward, terminated, info = out
@@ -261,15 +278,13 @@ class PointMassVectorEnv(VectorEnv):
 
     def _advance(self, command: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
         n_env, m, n = self.num_envs, self.num_members, self.dim
-        ev, (ref_c, ref_r, ref_a) = self._ev, self._ref
+        ev, ref = self._ev, self._ref
         t = self._t
         live = ~self._ended
         if self.action_mode == "virtual":
             nu = command.copy()
         else:
-            nu = batched_sliding_nu(
-                ev, ref_c, ref_r, ref_a, self._targets[:, 0], self._targets[:, 1], self.task.gains
-            )
+            nu = sliding_law(self.task.gains, output_errors(ev, ref), ev.drift, ref)[0]
             nu += command
         bound = self._signals.bound(t)
         u, feasible, residual, status = self._allocate(ev.effectiveness, nu, bound, live)
@@ -287,46 +302,35 @@ class PointMassVectorEnv(VectorEnv):
             self._x[idx], self._v[idx], self._t[idx] = x_new[idx], v_new[idx], t[idx] + self.dt
             self._merge(new_ev, idx)
         ev = self._ev
-        self._ref = ref = self._signals.reference(self._t)
+        self._ref = ref = self._signals.reference(self._t, self._targets)
         code = np.zeros(n_env, dtype=np.int8)
         code[live & ~finite] = _NON_FINITE
         code[live & (stage_coincident | new_ev.coincident)] = _COINCIDENT
-        # reward terms, in the single env's order
+        # reward terms and episode ends: the single env's functions, on the batch
         w = self.reward_weights
-        e = ev.center - ref[0]
+        e2 = squared_norm(ev.center - ref.center)
         t_des, j_des = self._targets[:, 0], self._targets[:, 1]
-        terms = {
-            "center": -w["center"] * np.vecdot(e, e),
-            "temperature": -w["temperature"] * (ev.temperature - t_des) ** 2,
-            "potential": -w["potential"] * ((ev.potential - j_des) / j_des) ** 2,
-        }
+        terms = state_terms(w, e2, ev.temperature, ev.potential, t_des, j_des)
         if not keep.all():
             for val in terms.values():
                 val[~keep] = 0.0
-        collision = keep & (ev.min_distance < self._collision)
-        far = self._x - ref[0][:, None, :]
-        escape = keep & ~collision & (np.einsum("bij,bij->bi", far, far).max(axis=1) > self._arena2)
+        collision, escape = end_of_episode(
+            ev.min_distance, self.collision_distance, self._x, ref.center, self.arena_radius
+        )
+        collision &= keep
+        escape &= keep
         code[collision] = _COLLISION
         code[escape] = _ESCAPE
         plant = live & ~stage_coincident  # a plant step was applied
-        effort = np.einsum("bij,bij->b", u3, u3)
-        max_u = np.abs(u).max(axis=1)
-        if bound is None:
-            saturated = np.zeros(n_env, dtype=bool)
-        else:
-            saturated = max_u >= bound * (1.0 - 1e-9)
+        effort, max_u, saturated = force_summary(u3, bound)
         infeasible = ~feasible
-        terms["effort"] = -w["effort"] * effort
-        terms["saturation"] = -w["saturation"] * saturated
-        terms["infeasible"] = -w["infeasible"] * infeasible
+        terms.update(force_terms(w, effort, saturated, infeasible))
         if not plant.all():
-            for key in ("effort", "saturation", "infeasible"):
+            for key in FORCE_TERMS:
                 terms[key][~plant] = 0.0
         terminated = live & (code != 0)
         terms["termination"] = -w["termination"] * terminated
-        reward = np.zeros(n_env)
-        for key in w:  # the order of DEFAULT_REWARD_WEIGHTS, as sum(terms.values())
-            reward = reward + terms[key]
+        reward = total_reward(terms, w)
         obs = self._observe()
         if keep.all():
             self._obs = obs
@@ -349,28 +353,20 @@ class PointMassVectorEnv(VectorEnv):
         return self._obs, reward, terminated, _with_masks(info, live)
 
     def _rk4(self, u3: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One RK4 step with u held, as ``SwarmSimulation.advance``: x, v and a flag
-        for the swarms whose members coincided at an intermediate stage."""
-        model, signals = self._model, self._signals
-        t, x, v, dt = self._t, self._x, self._v, self.dt
-        dm = signals.disturbance(t + dt / 2)
-        k1v = model.acceleration(x, v, u3, signals.disturbance(t), self._ev.interaction)
-        k1x = v
-        xs, vs = x + dt / 2 * k1x, v + dt / 2 * k1v
-        u_in, r2_min = model.interaction(xs)
-        k2v = model.acceleration(xs, vs, u3, dm, u_in)
-        k2x = v + dt / 2 * k1v
-        xs, vs = x + dt / 2 * k2x, v + dt / 2 * k2v
-        u_in, r3_min = model.interaction(xs)
-        k3v = model.acceleration(xs, vs, u3, dm, u_in)
-        k3x = v + dt / 2 * k2v
-        xs, vs = x + dt * k3x, v + dt * k3v
-        u_in, r4_min = model.interaction(xs)
-        k4v = model.acceleration(xs, vs, u3, signals.disturbance(t + dt), u_in)
-        k4x = v + dt * k3v
-        x_new = x + dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
-        v_new = v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
-        stages = np.minimum(np.minimum(r2_min, r3_min), r4_min)
+        """One RK4 step with u held (:func:`~swarm_env.core.simulation.rk4_step`, as
+        ``SwarmSimulation.advance``): x, v and a flag for the swarms whose members
+        coincided at an intermediate stage."""
+        model, signals, t = self._model, self._signals, self._t
+        stage_r2: list[np.ndarray] = []
+
+        def acceleration(xs: np.ndarray, vs: np.ndarray, tau: float) -> np.ndarray:
+            u_in, r2_min = model.interaction(xs)
+            stage_r2.append(r2_min)
+            return model.acceleration(xs, vs, u3, signals.disturbance(t + tau), u_in)
+
+        a0 = model.acceleration(self._x, self._v, u3, signals.disturbance(t), self._ev.interaction)
+        x_new, v_new, _ = rk4_step(self._x, self._v, self.dt, a0, acceleration)
+        stages = np.minimum(np.minimum(stage_r2[0], stage_r2[1]), stage_r2[2])
         return x_new, v_new, stages <= 0.0
 
     def _allocate(
@@ -408,42 +404,27 @@ class PointMassVectorEnv(VectorEnv):
 
     # ------------------------------------------------------------------ observation
     def _observe(self) -> np.ndarray:
-        lay, n = self.layout, self.dim
-        ev, (ref_c, ref_r, ref_a) = self._ev, self._ref
-        n_env = self.num_envs
-        obs = np.empty((n_env, lay.size))
-        obs[:, :n] = ev.center - ref_c
-        obs[:, n : 2 * n] = ev.center_velocity - ref_r
-        obs[:, 2 * n] = ev.temperature - self._targets[:, 0]
-        obs[:, 2 * n + 1] = ev.potential - self._targets[:, 1]
-        obs[:, 2 * n + 2] = ev.potential_rate
-        obs[:, 2 * n + 3 : 3 * n + 3] = ref_a
-        obs[:, 3 * n + 3] = 0.0
-        obs[:, 3 * n + 4] = 0.0
-        obs[:, lay.drift] = ev.drift
-        obs[:, lay.targets] = self._targets
-        phase = self.task.phase_rate * self._t
-        obs[:, lay.phase.start] = np.cos(phase)
-        obs[:, lay.phase.start + 1] = np.sin(phase)
-        obs[:, lay.time] = self._t / EPISODE_SECONDS
-        bound = self._signals.bound(self._t)
-        obs[:, lay.bound] = 0.0 if bound is None else BOUND_REF / bound
-        rel = obs[:, lay.positions].reshape(n_env, self.num_members, n)
-        np.subtract(self._x, ev.center[:, None, :], out=rel)
-        obs[:, lay.positions] = rel.reshape(n_env, -1)
-        rel = self._v - ev.center_velocity[:, None, :]
-        obs[:, lay.velocities] = rel.reshape(n_env, -1)
-        return lay.finish(obs)
+        ev = self._ev
+        return self.layout.observe(
+            ev,
+            ev.drift,
+            self._ref,
+            self._targets,
+            self._x,
+            self._v,
+            self._t,
+            self.task.phase_rate,
+            self._signals.bound(self._t),
+        )
 
     def _state_info(self, mask: np.ndarray) -> dict[str, Any]:
-        ev, ref_c = self._ev, self._ref[0]
-        e = ev.center - ref_c
+        ev = self._ev
         bound = self._signals.bound(self._t)
         values = {
             "t": self._t.copy(),
             "temperature": ev.temperature.copy(),
             "potential": ev.potential.copy(),
-            "center_error": np.sqrt(np.einsum("bj,bj->b", e, e)),
+            "center_error": np.sqrt(squared_norm(ev.center - self._ref.center)),
             "min_distance": ev.min_distance.copy(),
             "bound": np.full(self.num_envs, math.inf) if bound is None else bound.astype(float),
         }
