@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import gymnasium
 import numpy as np
 import pytest
@@ -191,3 +193,79 @@ def test_batched_model_and_pinv_equal_the_single_ones():
     acc = single.acceleration(x[0], v[0], np.ones((7, 3)), np.ones((7, 3)))
     acc_b = batched.acceleration(x[:1], v[:1], np.ones((1, 7, 3)), np.ones((1, 1, 3)))
     np.testing.assert_allclose(acc, acc_b[0], rtol=1e-13, atol=1e-13)
+
+
+def test_shared_step_functions_on_a_batch_equal_their_single_calls():
+    """The functions both envs call give, on a batch, exactly what they give per swarm."""
+    from swarm_env.core.references import Circle
+    from swarm_env.core.simulation import SinusoidalDisturbance, rk4_step
+    from swarm_env.envs.reward import (
+        end_of_episode,
+        force_summary,
+        force_terms,
+        squared_norm,
+        state_terms,
+        total_reward,
+    )
+    from swarm_env.envs.spec import DEFAULT_REWARD_WEIGHTS
+
+    rng = np.random.default_rng(5)
+    w = dict(DEFAULT_REWARD_WEIGHTS)
+    n_env, m, n = 5, 4, 2
+    e = rng.normal(size=(n_env, n))
+    temp, pot = rng.uniform(0.5, 2, n_env), rng.uniform(10, 50, n_env)
+    u = rng.normal(size=(n_env, m, n)) * 5
+    bound = np.array([5.0, 30.0, 30.0, 30.0, 30.0])
+    u[0, 1, 0] = 5.0  # saturated
+    infeasible = np.array([True, False, True, False, False])
+    terms = state_terms(w, squared_norm(e), temp, pot, 1.0, 30.0)
+    effort, max_u, saturated = force_summary(u, bound)
+    terms.update(force_terms(w, effort, saturated, infeasible))
+    terms["termination"] = np.zeros(n_env)
+    reward = total_reward(terms, w)
+    assert saturated.tolist() == [True, False, False, False, False]
+    for i in range(n_env):
+        one = state_terms(w, squared_norm(e[i]), float(temp[i]), float(pot[i]), 1.0, 30.0)
+        summary = force_summary(u[i], float(bound[i]))
+        assert isinstance(summary[0], float) and isinstance(summary[2], bool)
+        assert summary == (effort[i], max_u[i], saturated[i])
+        one.update(force_terms(w, summary[0], summary[2], bool(infeasible[i])))
+        one["termination"] = 0.0
+        assert total_reward(one, w) == reward[i]
+        assert all(one[key] == terms[key][i] for key in w)
+    # collision first, escape only without one
+    x = np.zeros((3, m, n))
+    x[1, 0] = (9.0, 0.0)
+    x[2, 0] = (9.0, 0.0)
+    collision, escape = end_of_episode(
+        np.array([0.1, 1.0, 0.1]), 0.4, x, np.zeros((3, n)), arena_radius=8.0
+    )
+    assert collision.tolist() == [True, False, True] and escape.tolist() == [False, True, False]
+    assert end_of_episode(1.0, 0.4, x[1], np.zeros(n), 8.0) == (False, True)
+    # RK4 on x'' = -x: batch equals per-swarm, fourth order
+    x0, v0 = rng.normal(size=(n_env, m, n)), rng.normal(size=(n_env, m, n))
+
+    def spring(xs, vs, tau):
+        return -xs
+
+    xb, vb, ab = rk4_step(x0, v0, 0.1, -x0, spring)
+    for i in range(n_env):
+        xi, vi, ai = rk4_step(x0[i], v0[i], 0.1, -x0[i], spring)
+        assert np.array_equal(xi, xb[i]) and np.array_equal(vi, vb[i]) and np.array_equal(ai, ab[i])
+    exact = x0 * np.cos(0.1) + v0 * np.sin(0.1)
+    assert np.abs(xb - exact).max() < 1e-6
+    # the circle and the sine disturbance: one formula for a float and an array of angles
+    t = np.linspace(0.0, 12.0, 7)
+    circle, dist = Circle(5.0, 1.0, dim=3), SinusoidalDisturbance(direction=(1.0, 1.0, 0.0))
+    cos, sin = np.cos(circle.angle(t)), np.sin(circle.angle(t))
+    batch = circle.at_angle(cos, sin)
+    forces = dist.vectors(sin)
+    for i, ti in enumerate(t):
+        one = circle.at_angle(float(cos[i]), float(sin[i]))
+        assert all(np.array_equal(a, b[i]) for a, b in zip(one, batch, strict=True))
+        assert np.array_equal(dist.vectors(float(sin[i])), forces[i])
+        ang = circle.angle(float(ti))
+        want = circle.at_angle(math.cos(ang), math.sin(ang))
+        assert all(np.array_equal(a, b) for a, b in zip(circle(float(ti)), want, strict=True))
+        want = np.tile(dist.vectors(math.sin(dist.angle(float(ti)))), (m, 1))
+        assert np.array_equal(dist(float(ti), m), want)

@@ -159,6 +159,13 @@ class QPAllocator:
         return self._problems.get(0)
 
     # ----------------------------------------------------------------- public
+    @property
+    def has_warm_start(self) -> bool:
+        """Whether the next call first tries the last call's active set (step 2), which
+        it does before the pinv fast path: a caller that takes the pinv answer itself
+        (the batched env) must call :meth:`solve` while this holds."""
+        return self._ws is not None
+
     def solve(
         self,
         B: object,

@@ -390,7 +390,9 @@ class PointMassVectorEnv(VectorEnv):
             return u, feasible, residual, status
         status = np.full(self.num_envs, "optimal", dtype=object)
         over = np.abs(u).max(axis=1) > bound * (1.0 - 1e-9)
-        for i in np.flatnonzero(live & (over | ~feasible)):
+        # as QPAllocator.solve: its last active set is tried before the pinv fast path
+        warm = np.array([qp is not None and qp.has_warm_start for qp in self._qp])
+        for i in np.flatnonzero(live & (over | ~feasible | warm)):
             qp = self._qp[i]
             assert qp is not None
             res = qp.solve(B[i], nu[i], -bound[i], bound[i])
