@@ -38,8 +38,8 @@ class Tolerances:
         A row ``g u <= h`` holds within ``row * max(1, max|h|)``; a row of an exact
         answer this close to its limit is held.
     iterations_per_variable, iterations_base : int
-        The active-set methods stop after ``per_variable * n + base`` iterations for
-        ``n`` variables (bounded ones change their working set about once each).
+        The active-set methods (exact and weighted least squares) stop after
+        ``per_variable * n + base`` iterations on ``n`` variables.
     """
 
     exact_snap: float = 1e-12
