@@ -392,7 +392,7 @@ def test_asymmetric_and_fixed_bounds() -> None:
 # --------------------------------------------------------------------------- infeasible
 
 
-def test_infeasible_fallback_prefers_temperature_and_potential() -> None:
+def test_infeasible_fallback_prefers_the_centre() -> None:
     rng = np.random.default_rng(21)
     B = _swarm_B(rng, 10)
     nu = np.array([3.0, -2.0, 0.5, -0.5])  # demanding centre acceleration
@@ -403,19 +403,20 @@ def test_infeasible_fallback_prefers_temperature_and_potential() -> None:
         r = np.abs(B @ res.u - nu)
         return float(np.max(r[:N])), float(np.max(r[N:])), res
 
-    centre, shape, res = shares(None)  # default: centre 1, T 10, J 10
+    centre, shape, res = shares(None)  # default: centre 10, T 1, J 1
     assert res.status == "infeasible" and res.method == "wls"
     assert np.max(np.abs(res.u)) <= b
-    assert shape < 0.1 * centre  # T and J nearly met, the centre takes the shortfall
-    # Monotone in the priorities: equal weights, then reversed, shift the error to T/J.
+    # Monotone in the priorities: equal weights, then reversed, shift the error from T
+    # and J to the centre; reversed, T and J are nearly met and the centre takes it.
     centre_eq, shape_eq, _ = shares(np.ones(N + 2))
-    centre_rev, shape_rev, _ = shares(np.array([10.0, 10.0, 1.0, 1.0]))
-    assert shape <= shape_eq <= shape_rev
-    assert centre >= centre_eq >= centre_rev
+    centre_rev, shape_rev, _ = shares(np.array([1.0, 1.0, 10.0, 10.0]))
+    assert centre <= centre_eq <= centre_rev
+    assert shape >= shape_eq >= shape_rev
+    assert shape_rev < 0.1 * centre_rev
 
 
 def test_fallback_is_weighted_least_squares_optimum() -> None:
-    from swarm_env.allocation.dual import LEXICOGRAPHIC_WEIGHT
+    from swarm_env.allocation.dual import lexicographic_weights
 
     for seed, factor in ((33, 0.6), (34, 0.3), (35, 0.15)):
         B, nu = _problem(seed, M=8)
@@ -425,14 +426,15 @@ def test_fallback_is_weighted_least_squares_optimum() -> None:
         assert res.status == "infeasible"
         at_hi, at_lo = res.u >= b - 1e-12, res.u <= -b + 1e-12
         free = ~(at_hi | at_lo)
-        if min_feasible_bound(B[-2:], nu[-2:]) <= b:
-            # T and J within reach: exact, and the center in least squares under them,
-            # KKT of min 1/2[u'u + g |B_c u - nu_c|^2] s.t. B_TJ u = nu_TJ on the box
-            assert np.abs(res.shortfall[-2:]).max() <= 1e-6 * max(1.0, np.abs(nu).max())
-            g = LEXICOGRAPHIC_WEIGHT
-            base = res.u + g * B[:-2].T @ (B[:-2] @ res.u - nu[:-2])
-            lam = np.linalg.lstsq(B[-2:, free].T, base[free], rcond=None)[0]
-            grad = base - B[-2:].T @ lam
+        if min_feasible_bound(B[:-2], nu[:-2]) <= b:
+            # the centre within reach: exact, and T and J in least squares under it,
+            # KKT of min 1/2[u'u + sum_i g_i (B_i u - nu_i)^2] s.t. B_c u = nu_c on the
+            # box, g_i the lexicographic weights of the T and J rows
+            assert np.abs(res.shortfall[:-2]).max() <= 1e-6 * max(1.0, np.abs(nu).max())
+            g = lexicographic_weights(B, np.ones(B.shape[1]))[-2:]
+            base = res.u + B[-2:].T @ (g * (B[-2:] @ res.u - nu[-2:]))
+            lam = np.linalg.lstsq(B[:-2, free].T, base[free], rcond=None)[0]
+            grad = base - B[:-2].T @ lam
             scale = max(1.0, float(np.max(np.abs(base))))
         else:
             # KKT of min 1/2[(Bu-nu)'V(Bu-nu) + u'u] on the box, V = gamma * priorities^2.
@@ -657,16 +659,17 @@ def test_rows_win_and_top_priority_rows_stay_exact() -> None:
     B = _swarm_B(rng, 6)
     nu = rng.normal(size=N + 2)
     b = 3.0 * min_feasible_bound(B, nu)
-    # a row that conflicts with B u = nu by construction: the centre's first row capped
+    # a row that conflicts with B u = nu by construction: the temperature row capped
     # 0.5 below what nu asks of it (the box alone allows B u = nu: b is 3x its LP bound)
-    G = B[:1].copy()
-    h = np.array([nu[0] - 0.5])
+    G = B[N : N + 1].copy()
+    h = np.array([nu[N] - 0.5])
     res = QPAllocator(*B.shape).solve(B, nu, -b, b, G=G, h=h)
     assert res.status == "overridden"
     assert float(G[0] @ res.u) <= h[0] + 1e-9  # the row holds
     err = B @ res.u - nu
-    assert np.max(np.abs(err[N:])) <= 1e-6  # temperature and potential rows exact
-    assert err[0] == pytest.approx(-0.5, abs=1e-6)  # the centre took the shortfall
+    assert np.max(np.abs(err[:N])) <= 1e-6  # the centre rows exact
+    assert err[N] == pytest.approx(-0.5, abs=1e-6)  # the temperature took the shortfall
+    assert abs(err[N + 1]) <= 0.5 * 2e-3  # the potential in least squares under them
     np.testing.assert_allclose(res.shortfall, err, atol=1e-12)
 
 

@@ -1,6 +1,8 @@
 """The relaxation order of the allocation: the box and the rows stay hard, B u = nu gives
 way, temperature and potential before the center; each case forced on purpose."""
 
+# (the center rows are the first two of B, the temperature and potential rows the last two)
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,36 +19,36 @@ def _problem(seed: int, k: int = 12):
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_box_too_small_relaxes_the_center_before_t_and_j(seed):
+def test_box_too_small_relaxes_t_and_j_before_the_center(seed):
     B, nu = _problem(seed)
-    top = min_feasible_bound(B[2:], nu[2:])  # T and J alone
+    top = min_feasible_bound(B[:2], nu[:2])  # the center alone
     full = min_feasible_bound(B, nu)
     assert top < full
-    bound = 0.5 * (top + full)  # T and J reachable, the whole nu not
+    bound = 0.5 * (top + full)  # the center reachable, the whole nu not
     res = QPAllocator(4, B.shape[1]).solve(B, nu, -bound, bound)
     assert res.status == "infeasible" and not res.feasible
     assert np.abs(res.u).max() <= bound + 1e-12  # the box holds
     shortfall = B @ res.u - nu
     np.testing.assert_allclose(res.shortfall, shortfall, atol=1e-12)
-    assert np.abs(shortfall[2:]).max() <= 1e-6 * max(1.0, np.abs(nu).max())  # T, J exact
-    assert np.abs(shortfall[:2]).max() > 1e-3  # the center gave way
+    assert np.abs(shortfall[:2]).max() <= 1e-6 * max(1.0, np.abs(nu).max())  # center exact
+    assert np.abs(shortfall[2:]).max() > 1e-3  # T or J gave way
 
 
 @pytest.mark.parametrize("seed", range(5))
 def test_rows_that_conflict_with_b_u_nu_override_it_and_hold(seed):
     B, nu = _problem(seed)
     bound = 2.0 * min_feasible_bound(B, nu)  # the box alone allows B u = nu
-    G = B[:1].copy()  # a row asking the center's first axis for 1 less than nu
-    h = np.array([nu[0] - 1.0])
+    G = B[2:3].copy()  # a row asking the temperature row for 1 less than nu
+    h = np.array([nu[2] - 1.0])
     res = QPAllocator(4, B.shape[1]).solve(B, nu, -bound, bound, G=G, h=h)
     assert res.status == "overridden"
     assert res.inequality_violation <= 1e-9 and (G @ res.u - h).max() <= 1e-8  # row holds
     assert np.abs(res.u).max() <= bound + 1e-12
-    assert np.abs(res.shortfall[2:]).max() <= 1e-6  # T and J exact
-    # the center in least squares under them, against the effort (LEXICOGRAPHIC_WEIGHT):
-    # its first row gives way by what the row asks, the other by a hundredth of it at most
-    assert res.shortfall[0] == pytest.approx(-1.0, abs=0.02)
-    assert abs(res.shortfall[1]) <= 0.02
+    assert np.abs(res.shortfall[:2]).max() <= 1e-6  # the center exact
+    # T and J in least squares under it, against the effort (lexicographic weights): the
+    # temperature row gives way by what the row asks, the potential by a little at most
+    assert res.shortfall[2] == pytest.approx(-1.0, abs=0.02)
+    assert abs(res.shortfall[3]) <= 0.02
 
 
 def test_rows_the_box_cannot_meet_are_violated_by_the_least_amount():

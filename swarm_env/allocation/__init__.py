@@ -26,7 +26,7 @@ that: bounds are bounds and inequality rows are rows.
 The optional rows ``G u <= h`` are hard inequality constraints of the same QP (the swarm
 layer uses them for pairwise collision barriers, :mod:`swarm_env.core.safety`).  When
 they conflict with ``B u = nu``, the rows and the highest-priority rows of ``B u = nu``
-(temperature and potential by default) win.
+(the centre by default) win.
 
 Status values (:attr:`AllocationResult.status`)
 -----------------------------------------------
@@ -43,8 +43,8 @@ Status values (:attr:`AllocationResult.status`)
 ``"infeasible"``
     No ``u`` within the bounds meets ``B u = nu`` to the tolerance (bounds too tight,
     or ``nu`` outside the range of ``B``).  The returned ``u`` is the bounded
-    best-effort weighted least-squares answer, with any rows kept; the temperature and
-    potential rows are prioritised over the centre rows.
+    best-effort weighted least-squares answer, with any rows kept; the centre rows are
+    prioritised over the temperature and potential rows.
 ``"overridden"``
     The bounds alone would allow ``B u = nu``, but not together with the rows ``G u <=
     h``: the rows hold, the highest-priority rows of ``B u = nu`` are met exactly when

@@ -27,16 +27,33 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
-__all__ = ["DualSolution", "dual_solve", "relaxed_solve"]
+from swarm_env.allocation.problem import TOLERANCES
 
-# Armijo sufficient-increase constant.
+__all__ = [
+    "DualSolution",
+    "dual_solve",
+    "lexicographic_weights",
+    "relaxed_rows_dual",
+    "relaxed_solve",
+    "rows_dual",
+]
+
+# Armijo sufficient-increase constant, and the step halvings tried before the ridge
+# grows (a step that still fails after a few halvings is no ascent direction: the
+# generalised Hessian is near singular there, and a larger ridge is what helps).
 _ARMIJO = 1e-4
-#: Weight of the lower-priority rows against the effort when the top rows are held
-#: exact (:func:`relaxed_solve`, step 1): large enough that their residual, not the
-#: effort, decides (the answer agrees with 100x the weight to 5 digits), small enough
-#: that the dual stays well conditioned.
-LEXICOGRAPHIC_WEIGHT = 100.0
+_HALVINGS = 8
+#: Weight of a lower-priority row against the effort when the top rows are held exact
+#: (:func:`relaxed_solve`, step 1), relative to the row's own scale: row ``i`` of ``B``
+#: gets ``LEXICOGRAPHIC_WEIGHT / (B_i W^-1 B_i')`` (:func:`lexicographic_weights`), so that
+#: where the box allows the row, the effort leaves at most a ``1 / LEXICOGRAPHIC_WEIGHT``
+#: share of its target unmet, at every member count (a centre row's scale falls as 1/M).
+LEXICOGRAPHIC_WEIGHT = 1e4
+#: Weight of an inequality row that must give way, against the heaviest row of ``B u =
+#: nu``: the rows give way by the least (in squares) the box allows.
+ROW_WEIGHT = 1e6
 
 
 @dataclass(frozen=True)
@@ -77,7 +94,7 @@ def dual_solve(
 
     Parameters
     ----------
-    C : (q, k) array
+    C : (q, k) array or sparse matrix
         Rows: ``num_equalities`` equalities first, then inequalities ``(C u)_i <= c_i``.
     c : (q,) array
     num_equalities : int
@@ -116,7 +133,7 @@ def _dual_solve(C, c, num_equalities, w, lo, hi, gamma, y0, tol, max_iter) -> Du
         e_max = 0.5 * float(np.sum(w * reach * reach))
         soft = np.isfinite(gamma)
         if soft.any():
-            worst = np.abs(C[soft]) @ reach + np.abs(c[soft])
+            worst = abs(C[soft]) @ reach + np.abs(c[soft])
             e_max += 0.5 * float(np.sum(gamma[soft] * worst * worst))
     y = np.zeros(q) if y0 is None else np.array(y0, dtype=float)
     y[ineq] = np.minimum(y[ineq], 0.0)
@@ -147,8 +164,7 @@ def _dual_solve(C, c, num_equalities, w, lo, hi, gamma, y0, tol, max_iter) -> Du
         held = ineq & (y >= -eps) & (grad > 0.0)
         free_rows = ~held
         free = (z > lo) & (z < hi)
-        Cr = C[free_rows][:, free]
-        H = (Cr * winv[free]) @ Cr.T
+        H = _gram(C, free_rows, free, winv)
         H[np.diag_indices_from(H)] += ginv[free_rows]
         scale = max(float(np.trace(H)) / max(1, H.shape[0]), 1e-300)
         g_r = grad[free_rows]
@@ -166,7 +182,7 @@ def _dual_solve(C, c, num_equalities, w, lo, hi, gamma, y0, tol, max_iter) -> Du
                 continue
             step[held] = 0.0
             alpha = 1.0
-            for _ in range(12):
+            for _ in range(_HALVINGS):
                 trial = y + alpha * step
                 trial[ineq] = np.minimum(trial[ineq], 0.0)
                 t_value, t_grad, t_u, t_z = evaluate(trial)
@@ -190,6 +206,22 @@ def _dual_solve(C, c, num_equalities, w, lo, hi, gamma, y0, tol, max_iter) -> Du
     return DualSolution(u, y, status, max_iter)
 
 
+def _gram(C, rows: np.ndarray, cols: np.ndarray, winv: np.ndarray) -> np.ndarray:
+    """``C_rc W_c^-1 C_rc'`` (dense), for a dense or a sparse ``C``."""
+    Cr = C[rows][:, cols]
+    if sp.issparse(Cr):
+        return np.asarray((Cr.multiply(winv[cols]) @ Cr.T).toarray())
+    return (Cr * winv[cols]) @ Cr.T
+
+
+def lexicographic_weights(B: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``LEXICOGRAPHIC_WEIGHT / (B_i W^-1 B_i')`` for each row ``i`` of ``B`` (a row of
+    ``B`` that vanishes gets the weight of the smallest one that does not)."""
+    scale = np.einsum("ij,ij->i", B, B / w)
+    floor = 1e-12 * max(float(scale.max()), np.finfo(float).tiny)
+    return LEXICOGRAPHIC_WEIGHT / np.maximum(scale, floor)
+
+
 def relaxed_solve(
     B: np.ndarray,
     nu: np.ndarray,
@@ -203,33 +235,105 @@ def relaxed_solve(
 ) -> tuple[np.ndarray, np.ndarray, int] | None:
     """The box-bounded answer when ``B u = nu`` cannot hold: least squares by priority.
 
-    1. If the box allows the highest-priority rows (temperature and potential) alone,
-       they are met exactly and the others in least squares:
-       ``min 1/2 [u' W u + g |B_c u - nu_c|^2]`` s.t. ``B_top u = nu_top``
-       (``g`` = :data:`LEXICOGRAPHIC_WEIGHT` times the largest effort weight).
+    1. If the box allows the highest-priority rows (by default the centre) alone, they
+       are met exactly and the others in least squares:
+       ``min 1/2 [u' W u + g |B_o u - nu_o|^2]`` s.t. ``B_top u = nu_top``
+       (``g`` from :func:`lexicographic_weights`).
     2. Otherwise every row is met in weighted least squares, ``min 1/2 [u' W u +
        (B u - nu)' V (B u - nu)]`` (``V = diag(v)``, ``v = gamma priorities^2``: QCAT's
-       ``wls_alloc``).
+       ``wls_alloc``), by the caller's exact primal active-set method: with weights
+       ``10^6`` to ``10^8`` and few components off the box, that problem's dual is too
+       ill-conditioned for its convergence test to pin ``u`` down.
 
     Returns
     -------
-    (u, y, iterations), or None if the dual method did not converge (the caller then
-    uses the primal active-set method).
+    (u, y, iterations) of step 1, or None (the top rows out of reach, or the dual did
+    not converge): the caller then solves step 2.
     """
     m = B.shape[0]
     tols = np.full(m, 1e-9 * max(1.0, float(np.max(np.abs(nu)))))
     top = priorities >= priorities.max()
-    iters = 0
+    if top.all():
+        return None
+    # Lexicographic: the top rows exact if the box allows them, the others in least
+    # squares under them.
+    gamma = np.where(top, np.inf, lexicographic_weights(B, w))
+    sol = dual_solve(B, nu, m, w, lo, hi, gamma, y0, tol=np.where(top, 0.5 * tol, tols))
+    if sol.status == "converged":
+        return sol.u, sol.y, sol.iterations
+    return None
+
+
+def relaxed_rows_dual(
+    B: np.ndarray,
+    nu: np.ndarray,
+    w: np.ndarray,
+    v: np.ndarray,
+    priorities: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    G: np.ndarray,
+    h: np.ndarray,
+    tol: float,
+    y0: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """The relaxed answer with rows ``G u <= h``, in the stated order, by the dual.
+
+    The three tries of :func:`~.fallback.relaxed_rows_solve` as row weights of one dual:
+    the rows hard and the top-priority rows of ``B`` hard (the others weighted by
+    :data:`LEXICOGRAPHIC_WEIGHT`); then the rows hard and every row of ``B`` in weighted
+    least squares (``v``); then the rows soft, :data:`ROW_WEIGHT` times heavier than any
+    row of ``B``. A try the dual proves infeasible passes to the next. Rows that do not
+    bind cost nothing (their multipliers stay at zero), so all ``r`` rows go in at once.
+
+    Returns
+    -------
+    (u, y, iterations), or None when a try neither converged nor was proved infeasible
+    (the caller then solves the try by OSQP).
+    """
+    m = B.shape[0]
+    C, c = _stacked(B, nu, G, h)
+    top = priorities >= priorities.max()
+    eq_tol = 1e-9 * max(1.0, float(np.max(np.abs(nu))))
+    row_tol = TOLERANCES.row_tolerance(h)
+    hard_rows = np.full(G.shape[0], np.inf)
+    tries = [(v, hard_rows), (v, np.full(G.shape[0], ROW_WEIGHT * float(v.max())))]
     if not top.all():
-        # Lexicographic: the top rows exact if the box allows them (the other rows then
-        # in least squares), else every row in weighted least squares.
-        gamma = np.where(top, np.inf, LEXICOGRAPHIC_WEIGHT * float(w.max()))
-        sol = dual_solve(B, nu, m, w, lo, hi, gamma, y0, tol=np.where(top, 0.5 * tol, tols))
+        tries.insert(0, (np.where(top, np.inf, lexicographic_weights(B, w)), hard_rows))
+    iters = 0
+    for gamma_b, gamma_r in tries:
+        b_tol = np.where(np.isfinite(gamma_b), eq_tol, 0.5 * tol)
+        tols = np.concatenate([b_tol, np.full(G.shape[0], row_tol)])
+        start = y0 if y0 is not None and y0.shape == (C.shape[0],) else None
+        sol = dual_solve(C, c, m, w, lo, hi, np.concatenate([gamma_b, gamma_r]), start, tol=tols)
         iters += sol.iterations
         if sol.status == "converged":
             return sol.u, sol.y, iters
-    sol = dual_solve(B, nu, m, w, lo, hi, v, None, tol=tols)
-    iters += sol.iterations
-    if sol.status != "converged":
-        return None
-    return sol.u, sol.y, iters
+        if sol.status != "infeasible":
+            return None
+    return None
+
+
+def rows_dual(
+    B: np.ndarray,
+    nu: np.ndarray,
+    w: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    G: np.ndarray,
+    h: np.ndarray,
+    tol: float,
+) -> DualSolution:
+    """The QP with rows, ``B u = nu`` and ``G u <= h`` hard in the box, by the dual with
+    every row at once (rows that do not bind keep a zero multiplier and cost nothing):
+    the optimum, or a proof that no ``u`` in the box meets both."""
+    C, c = _stacked(B, nu, G, h)
+    m, r = B.shape[0], G.shape[0]
+    tols = np.concatenate([np.full(m, 0.5 * tol), np.full(r, TOLERANCES.row_tolerance(h))])
+    return dual_solve(C, c, m, w, lo, hi, np.full(m + r, np.inf), None, tol=tols)
+
+
+def _stacked(B, nu, G, h):
+    """``C = [B; G]`` (sparse if ``G`` is) and ``c = [nu; h]``."""
+    C = sp.vstack([sp.csr_matrix(B), G], format="csr") if sp.issparse(G) else np.vstack([B, G])
+    return C, np.concatenate([nu, h])

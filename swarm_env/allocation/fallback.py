@@ -17,7 +17,7 @@ import osqp
 import scipy.sparse as sp
 
 from swarm_env.allocation.active_set import active_set, block, ratio_test, worst_multiplier
-from swarm_env.allocation.dual import LEXICOGRAPHIC_WEIGHT
+from swarm_env.allocation.dual import lexicographic_weights, relaxed_rows_dual
 from swarm_env.allocation.lp import least_violation, min_residual_lp
 from swarm_env.allocation.osqp_problem import OSQP_INF, PRIMAL_INFEASIBLE, SOLVED
 from swarm_env.allocation.pinv import residual
@@ -82,8 +82,10 @@ def wls_active_set(
                 continue
         pull = B.T @ (v * (B @ u - nu))
         g = w * u + pull  # objective gradient
-        gscale = max(float(np.max(np.abs(w * u))), float(np.max(np.abs(pull))))
-        j = worst_multiplier(-g, at_lo, at_hi, 1e-9 * gscale, False)
+        # multipliers on the effort's scale (the pull is gamma-sized where a bound holds
+        # a row back; on its scale a wrong working set could pass), plus its rounding
+        gtol = 1e-9 * float(np.max(np.abs(w * u))) + 1e-13 * float(np.max(np.abs(pull)))
+        j = worst_multiplier(-g, at_lo, at_hi, gtol, False)
         if j < 0:
             return u, True, it
         at_lo[j] = at_hi[j] = False
@@ -181,22 +183,29 @@ def relaxed_rows_solve(
     hi: np.ndarray,
     G: np.ndarray,
     h: np.ndarray,
+    tol: float | None = None,
 ) -> tuple[np.ndarray, int] | None:
     """The relaxed allocation with hard rows ``G u <= h`` by OSQP, in the stated order.
 
     ``min 1/2 [u' W u + s' V s]`` s.t. ``B_soft u - s = nu_soft``, ``B_hard u = nu_hard``,
-    box, ``G u <= h``: first with the highest-priority rows hard (temperature and
-    potential exact, the center in least squares), and if that is infeasible with every
+    box, ``G u <= h``: first with the highest-priority rows hard (by default the center
+    exact, temperature and potential in least squares), and if that is infeasible with every
     row of ``B u = nu`` soft; if even the box and the rows alone are infeasible, the rows
     get slacks ``t >= 0`` 10^6 times heavier than any row of ``B u = nu`` (they give way
     by the least the box allows). One sparse QP a try, set up per call (the rows change
-    every call); the objective is divided by ``max(v)`` and the answer polished.
+    every call); the objective is divided by ``max(v)`` and the answer polished. With
+    ``tol`` (the tolerance on ``B u = nu``), the same tries by the dual first
+    (:func:`~.dual.relaxed_rows_dual`); OSQP decides only where the dual did not settle.
 
     Returns
     -------
     (u, iterations), or None when OSQP found no finite answer. An inaccurate or
     iteration-capped answer is returned: the caller measures its residual and rows.
     """
+    if tol is not None:
+        found = relaxed_rows_dual(B, nu, w, v, priorities, lo, hi, G, h, tol)
+        if found is not None:
+            return found[0], found[2]
     top = priorities >= priorities.max()
     iters = 0
     for hard in ((top, False), (np.zeros_like(top), False), (np.zeros_like(top), True)):
@@ -222,7 +231,7 @@ def _relaxed_qp(B, nu, w, v, lo, hi, G, h, hard, soft_rows):
     s = int(soft.sum())
     # with the top rows hard the others need only outweigh the effort (as in the dual's
     # LEXICOGRAPHIC_WEIGHT): a narrow weight range, so OSQP's polish finds the active set
-    vs = np.full(s, LEXICOGRAPHIC_WEIGHT * float(w.max())) if hard.any() else v[soft]
+    vs = lexicographic_weights(B, w)[soft] if hard.any() else v[soft]
     top = float(vs.max())
     Bs, Bh, Gs = sp.csr_matrix(B[soft]), sp.csr_matrix(B[hard]), sp.csr_matrix(G)
     weights = [w / top, vs / top]

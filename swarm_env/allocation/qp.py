@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from swarm_env.allocation.active_set import active_set, retarget, working_set_solution
 from swarm_env.allocation.checks import (
@@ -15,7 +16,7 @@ from swarm_env.allocation.checks import (
     normalised_rows,
     replace_violation,
 )
-from swarm_env.allocation.dual import dual_solve, relaxed_solve
+from swarm_env.allocation.dual import dual_solve, relaxed_solve, rows_dual
 from swarm_env.allocation.fallback import (
     prioritised_solve,
     relaxed_result,
@@ -83,7 +84,7 @@ class QPAllocator:
         Positive diagonal of ``W``; default ones.
     priorities : array_like, shape (m,), optional
         Positive row weights ``W_v`` of the infeasible fallback; default
-        :func:`default_priorities` (centre 1, temperature 10, potential 10).
+        :func:`default_priorities` (centre 10, temperature 1, potential 1).
     eps : float, optional
         OSQP ``eps_abs`` and ``eps_rel`` of the main problem (row-normalised).
     tol : float, optional
@@ -250,19 +251,14 @@ class QPAllocator:
                 # The box alone first (the dual, fast): infeasible there is infeasible with
                 # the rows; its optimum, if it meets every row, is the optimum with them.
                 sol = self._box_dual(p)
-                if sol.status == "infeasible":
-                    # start from the rows that the relaxed answer without rows violates
-                    box = relaxed_solve(
-                        B, nu, self.weights, self._fb_v, self.priorities, lo, hi, p.tol
-                    )
-                    u0 = np.clip(sol.u if box is None else box[0], lo, hi)
-                    start = rows[0] @ u0 > rows[1]
-                    return self._generate(p.replace(start=u0), start, fallback=True)
+                if sol.status == "infeasible":  # every row at once, relaxed by the dual
+                    return self._fallback(p.replace(start=np.clip(sol.u, lo, hi)), sol.iterations)
                 if sol.status == "converged":
                     violated = rows[0] @ sol.u > rows[1] + p.row_tol
                     if not violated.any():
                         return replace_violation(self._dual_answer(p, sol), rows)
-                    return self._generate(p, violated, box_ok=True)
+                    found = self._rows_dual(p)
+                    return found if found is not None else self._generate(p, violated, box_ok=True)
             return self._generate(p, violated)
         if self._ray is not None:
             if farkas_residual_bound(B, p.target, lo, hi, self._ray) - p.slack > p.tol:
@@ -338,6 +334,21 @@ class QPAllocator:
         self._ws = None
         r_u = p.residual(sol.u)
         return AllocationResult(sol.u, "optimal", r_u, sol.iterations, "dual", r_u <= p.tol)
+
+    def _rows_dual(self, p: AllocationProblem) -> AllocationResult | None:
+        """The QP with its rows by the dual (the box alone allows ``B u = nu``): the optimum,
+        the relaxed answer when the rows override ``B u = nu``, or None (not settled)."""
+        sol = rows_dual(p.B, p.nu, self.weights, p.lo, p.hi, *p.rows, p.tol)
+        if sol.status == "infeasible":
+            return self._fallback(p.replace(start=sol.u), sol.iterations, box_ok=True)
+        if sol.status != "converged":
+            return None
+        if not sp.issparse(p.rows[0]):  # its active set's exact answer, the next warm start
+            return self._from_point(p, sol.u, sol.iterations, "dual")
+        self._ws = None
+        r, viol = p.residual(sol.u), p.violation(sol.u)
+        ok = r <= p.tol and viol <= p.row_tol
+        return AllocationResult(sol.u, "optimal", r, sol.iterations, "dual", ok, viol)
 
     def _dual(self, p: AllocationProblem) -> AllocationResult | None:
         """The box-bounded QP (no rows) by its dual: the optimum, the fallback when the
@@ -560,11 +571,11 @@ class QPAllocator:
             self._fb_y = None
         else:
             G, h = rows
-            out = relaxed_rows_solve(B, nu, w, v, pri, lo, hi, G, h)
+            out = relaxed_rows_solve(B, nu, w, v, pri, lo, hi, G, h, tol if self.dual else None)
             if out is not None:
                 out = (*out, True)
             else:
-                out = prioritised_solve(B, nu, w, v, pri, lo, hi, G, h, tol, p.row_tol)
+                out = prioritised_solve(B, nu, w, v, pri, lo, hi, dense(G), h, tol, p.row_tol)
             if out is not None:
                 result = relaxed_result(B, nu, out[0], tol, iters + out[1], rows, box_ok)
                 return result if out[2] else replace_status(result, "solver_inaccurate")

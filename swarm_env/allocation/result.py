@@ -83,11 +83,13 @@ class AllocationResult:
 
 
 def default_priorities(num_outputs: int) -> np.ndarray:
-    """Default row priorities of the infeasible fallback.
+    """Default row priorities of the relaxation (when ``B u = nu`` cannot hold).
 
-    Centre rows get 1, the last two rows (temperature rate, potential second
-    derivative) get 10, so that when ``B u = nu`` cannot hold the shape of the swarm
-    (temperature, potential) is kept in preference to the centre acceleration.
+    Centre rows get 10, the last two rows (temperature rate, potential second
+    derivative) get 1: when ``B u = nu`` cannot hold the centre acceleration is kept in
+    preference to the shape of the swarm. The swarm's own dynamics restore its
+    temperature and spread (damping, the pair law's equilibrium radius); nothing but
+    the centre law restores its position, so a centre left behind stays behind.
 
     Parameters
     ----------
@@ -100,7 +102,7 @@ def default_priorities(num_outputs: int) -> np.ndarray:
     """
     pri = np.ones(num_outputs)
     if num_outputs >= 3:
-        pri[-2:] = 10.0
+        pri[:-2] = 10.0
     return pri
 
 
