@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 
+from swarm_env.errors import MissingFileError
 from swarm_env.validation import arg_type, integer
 from swarm_env.validation import positive_float as _positive_float
 
@@ -52,7 +53,7 @@ def benchmarks_module():
     try:
         return importlib.import_module("benchmarks.run")
     except ImportError:
-        raise FileNotFoundError(
+        raise MissingFileError(
             "the benchmarks ship with the source checkout, not the installed package: run "
             "`python -m benchmarks ...` from the root of a clone of the repository"
         ) from None

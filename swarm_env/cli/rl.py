@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm_env.cli.args import int_at_least
+from swarm_env.errors import InvalidValueError
 
 __all__ = ["register"]
 
@@ -128,7 +129,7 @@ def _cmd_grid(args: argparse.Namespace) -> int:
     from swarm_env.rl.grid import run_grid
 
     if args.address is not None and not args.ray:
-        raise ValueError(f"--address {args.address!r} needs --ray")
+        raise InvalidValueError(f"--address {args.address!r} needs --ray")
     result = run_grid(
         args.algos,
         args.seeds,

@@ -18,6 +18,8 @@ import math
 
 import numpy as np
 
+from swarm_env.errors import CallOrderError
+
 __all__ = ["KERNEL_FROM", "available", "pair_interaction"]
 
 #: Member count from which :func:`pair_interaction` is used (when numba is installed).
@@ -69,5 +71,5 @@ def pair_interaction(x: np.ndarray, repulsion: float, attraction: float):
         ``A`` and ``B`` of (3)-(4).
     """
     if _compiled is None:  # pragma: no cover - guarded by available()
-        raise RuntimeError("numba is not installed")
+        raise CallOrderError("numba is not installed")
     return _compiled(np.ascontiguousarray(x, dtype=float), float(repulsion), float(attraction))

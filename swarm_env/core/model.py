@@ -25,7 +25,7 @@ import numpy as np
 
 from swarm_env.core import kernels
 from swarm_env.core.params import SwarmParams
-from swarm_env.errors import CoincidentMembersError, InvalidValueError
+from swarm_env.errors import CoincidentMembersError, InvalidTypeError, InvalidValueError
 
 __all__ = ["SwarmModel", "SwarmOutputs", "SwarmEvaluation", "CoincidentMembersError"]
 
@@ -86,7 +86,7 @@ class SwarmModel:
 
     def __init__(self, params: SwarmParams) -> None:
         if not isinstance(params, SwarmParams):
-            raise TypeError(f"params must be a SwarmParams, got {type(params).__name__}")
+            raise InvalidTypeError(f"params must be a SwarmParams, got {type(params).__name__}")
         self.params = params
         p = params
         self.num_members = p.num_members

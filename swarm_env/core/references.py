@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm_env.errors import InvalidTypeError
 from swarm_env.validation import integer, number, positive_float
 
 __all__ = [
@@ -119,7 +120,7 @@ class FromCallable:
         h: float = 1e-3,
     ) -> None:
         if not callable(f):
-            raise TypeError(f"f must be callable, got {type(f).__name__}")
+            raise InvalidTypeError(f"f must be callable, got {type(f).__name__}")
         positive_float("h", h)
         self.f, self.rate, self.accel, self.h = f, rate, accel, float(h)
 

@@ -31,6 +31,7 @@ from swarm_env.core.safety import (
     traction_rows,
 )
 from swarm_env.core.sliding import ControlOutput, SlidingController
+from swarm_env.errors import InvalidTypeError, InvalidValueError
 
 __all__ = [
     "SinusoidalDisturbance",
@@ -68,7 +69,9 @@ class SinusoidalDisturbance:
         d = np.asarray(self.direction, dtype=float)
         norm = float(np.linalg.norm(d))
         if not (math.isfinite(norm) and norm > 0):
-            raise ValueError(f"direction must be a finite non-zero vector, got {self.direction}")
+            raise InvalidValueError(
+                f"direction must be a finite non-zero vector, got {self.direction}"
+            )
 
         object.__setattr__(self, "_unit", d / norm)
 
@@ -90,9 +93,11 @@ class BoundSchedule:
         for name in ("transient", "steady"):
             val = getattr(self, name)
             if not (math.isfinite(val) and val > 0):
-                raise ValueError(f"BoundSchedule.{name} must be finite and > 0, got {val}")
+                raise InvalidValueError(f"BoundSchedule.{name} must be finite and > 0, got {val}")
         if not (math.isfinite(self.switch_time) and self.switch_time >= 0):
-            raise ValueError(f"BoundSchedule.switch_time must be >= 0, got {self.switch_time}")
+            raise InvalidValueError(
+                f"BoundSchedule.switch_time must be >= 0, got {self.switch_time}"
+            )
 
     def __call__(self, t: float) -> float:
         return self.transient if t < self.switch_time else self.steady
@@ -152,19 +157,23 @@ class SwarmSimulation:
         safety: SafetyConfig | None = None,
     ) -> None:
         if integrator not in INTEGRATORS:
-            raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+            raise InvalidValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
         if allocation not in ALLOCATION_METHODS:
-            raise ValueError(f"allocation must be one of {ALLOCATION_METHODS}, got {allocation!r}")
+            raise InvalidValueError(
+                f"allocation must be one of {ALLOCATION_METHODS}, got {allocation!r}"
+            )
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a finite number > 0 (seconds), got {dt!r}")
+            raise InvalidValueError(f"dt must be a finite number > 0 (seconds), got {dt!r}")
         if allocation == "qp" and bounds is None:
-            raise ValueError("allocation='qp' needs bounds (a BoundSchedule or a number)")
+            raise InvalidValueError("allocation='qp' needs bounds (a BoundSchedule or a number)")
         if isinstance(bounds, (int, float)):
             if not (math.isfinite(bounds) and bounds > 0):
-                raise ValueError(f"bounds must be finite and > 0, got {bounds}")
+                raise InvalidValueError(f"bounds must be finite and > 0, got {bounds}")
             bounds = BoundSchedule(float(bounds), float(bounds), 0.0)
         if safety is not None and not isinstance(safety, SafetyConfig):
-            raise TypeError(f"safety must be a SafetyConfig or None, got {type(safety).__name__}")
+            raise InvalidTypeError(
+                f"safety must be a SafetyConfig or None, got {type(safety).__name__}"
+            )
         self.model = model
         self.reference = reference
         self.controller = controller if controller is not None else SlidingController()
@@ -190,7 +199,7 @@ class SwarmSimulation:
         x = np.array(x, dtype=float).reshape(m, n)
         v = np.array(v, dtype=float).reshape(m, n)
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
-            raise ValueError("initial x and v must be finite")
+            raise InvalidValueError("initial x and v must be finite")
         self.x, self.v, self.t = x, v, float(t)
 
     def disturbance_at(self, t: float) -> np.ndarray | None:

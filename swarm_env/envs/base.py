@@ -35,6 +35,7 @@ from swarm_env.envs.spec import (
     PlantStep,
     TaskSpec,
 )
+from swarm_env.errors import CallOrderError, InvalidValueError
 from swarm_env.validation import check_options, choice, positive_float
 
 __all__ = ["SwarmEnvBase"]
@@ -98,7 +99,7 @@ class SwarmEnvBase(gym.Env):
         self.action_mode = choice("action_mode", action_mode, ACTION_MODES)
         self.residual_fraction = positive_float("residual_scale", residual_scale)
         if not isinstance(compute_min_bound, (bool, np.bool_)):
-            raise ValueError(f"compute_min_bound must be a bool, got {compute_min_bound!r}")
+            raise InvalidValueError(f"compute_min_bound must be a bool, got {compute_min_bound!r}")
         self.compute_min_bound = bool(compute_min_bound)
         self.reward_weights = self._weights(reward_weights)
         self.arena_radius = positive_float("arena_radius", arena_radius)
@@ -168,10 +169,10 @@ class SwarmEnvBase(gym.Env):
         if given is None:
             return weights
         if not isinstance(given, Mapping):
-            raise ValueError(f"reward_weights must be a mapping, got {type(given).__name__}")
+            raise InvalidValueError(f"reward_weights must be a mapping, got {type(given).__name__}")
         unknown = sorted(set(given) - set(weights))
         if unknown:
-            raise ValueError(
+            raise InvalidValueError(
                 f"reward_weights has unknown key(s) {unknown}; valid keys are {sorted(weights)}"
             )
         for key, val in given.items():
@@ -264,7 +265,7 @@ class SwarmEnvBase(gym.Env):
             own controller would ask at this control tick.
         """
         if self._ev is None or self._ref is None:
-            raise RuntimeError("call reset() before expert_nu()")
+            raise CallOrderError("call reset() before expert_nu()")
         return self._controller.base.compute(self._ev, self._ref).nu
 
     # ------------------------------------------------------------------ gym API
@@ -277,14 +278,16 @@ class SwarmEnvBase(gym.Env):
                 try:
                     arr = np.array(opts[key], dtype=float)
                 except (TypeError, ValueError):
-                    raise ValueError(f"options[{key!r}] must be a numeric {shape} array") from None
+                    raise InvalidValueError(
+                        f"options[{key!r}] must be a numeric {shape} array"
+                    ) from None
                 if arr.shape != shape:
-                    raise ValueError(
+                    raise InvalidValueError(
                         f"options[{key!r}] must have shape {shape} (num_members, dim), "
                         f"got {arr.shape}"
                     )
                 if not np.all(np.isfinite(arr)):
-                    raise ValueError(f"options[{key!r}] must be finite, got {arr.tolist()}")
+                    raise InvalidValueError(f"options[{key!r}] must be finite, got {arr.tolist()}")
                 opts[key] = arr
         for key in ("temperature_target", "potential_target"):
             if key in opts:
@@ -313,7 +316,7 @@ class SwarmEnvBase(gym.Env):
         with np.errstate(over="ignore", invalid="ignore"):  # huge options: raise below
             ok = self._sync_state()
         if not ok:
-            raise ValueError(
+            raise InvalidValueError(
                 "the initial state (options 'x', 'v') gives a non-finite swarm model "
                 "evaluation; use finite states of moderate size"
             )
@@ -330,14 +333,14 @@ class SwarmEnvBase(gym.Env):
             try:
                 a = np.array(action, dtype=np.float64)
             except (TypeError, ValueError):
-                raise ValueError(f"action must be a numeric array, got {action!r}") from None
+                raise InvalidValueError(f"action must be a numeric array, got {action!r}") from None
             if a.shape != shape:
                 if a.size != shape[0]:
-                    raise ValueError(f"action must have shape {shape}, got {a.shape}")
+                    raise InvalidValueError(f"action must have shape {shape}, got {a.shape}")
                 a = a.reshape(shape)
         if not np.isfinite(a).all():
             bad = np.flatnonzero(~np.isfinite(a))
-            raise ValueError(
+            raise InvalidValueError(
                 f"action must be finite; got {a[bad].tolist()} at index {bad.tolist()} "
                 f"(allowed: finite values, clipped to [-1, 1])"
             )
@@ -348,9 +351,9 @@ class SwarmEnvBase(gym.Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Advance one control tick (1/60 s); see the class docstring."""
         if self._obs is None:
-            raise RuntimeError("call reset() before step()")
+            raise CallOrderError("call reset() before step()")
         if self._failed:
-            raise RuntimeError(
+            raise CallOrderError(
                 "the episode ended on a non-finite or coincident state; call reset()"
             )
         self._controller.command[:] = self._action_to_command(action)
@@ -443,7 +446,7 @@ class SwarmEnvBase(gym.Env):
             gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array'")
             return None
         if self._obs is None:
-            raise RuntimeError("call reset() before render()")
+            raise CallOrderError("call reset() before render()")
         return self._render_frame()
 
     def close(self) -> None:

@@ -10,6 +10,7 @@ import numpy as np
 from swarm_env.core.params import ControllerGains
 from swarm_env.envs.observation import ObservationLayout, sliding_nu
 from swarm_env.envs.spec import ACTION_MODES
+from swarm_env.errors import InvalidTypeError, InvalidValueError
 
 __all__ = ["ExpertPolicy", "ExpertSpec"]
 
@@ -42,7 +43,7 @@ def _unnormalised(env: Any) -> None:
     venv = env
     while venv is not None:
         if getattr(venv, "norm_obs", False) and hasattr(venv, "obs_rms"):
-            raise TypeError(
+            raise InvalidTypeError(
                 "ExpertPolicy reads raw observations; the env is wrapped in a VecNormalize "
                 "with norm_obs=True: pass the VecEnv below it (VecNormalize.venv)"
             )
@@ -63,12 +64,12 @@ def _find_spec(env: Any) -> ExpertSpec:
         if specs and all(isinstance(s, ExpertSpec) for s in specs):
             first = specs[0]
             if not all(first.same_as(s) for s in specs[1:]):
-                raise TypeError(
+                raise InvalidTypeError(
                     "ExpertPolicy needs sub-environments with one observation layout, gains "
                     "and action mode; these differ between sub-environments"
                 )
             return first
-    raise TypeError(
+    raise InvalidTypeError(
         f"ExpertPolicy needs an EnergeticSwarm-v0 or EnergeticSwarmPointMass-v0 env (single, "
         f"a Gymnasium vector env or a stable-baselines3 VecEnv of them), got "
         f"{type(base).__name__}"
@@ -116,7 +117,7 @@ class ExpertPolicy:
             spec = _find_spec(env)
             self.env = env
         if spec.action_mode not in ACTION_MODES:
-            raise TypeError(f"unknown action mode {spec.action_mode!r}")
+            raise InvalidTypeError(f"unknown action mode {spec.action_mode!r}")
         self.spec = spec
         self.layout = spec.layout
         self.num_actions = spec.layout.dim + 2
@@ -130,7 +131,7 @@ class ExpertPolicy:
     def _check(self, observation: Any) -> np.ndarray:
         obs = np.asarray(observation)
         if obs.ndim not in (1, 2) or obs.shape[-1] != self.layout.size:
-            raise ValueError(
+            raise InvalidValueError(
                 f"ExpertPolicy takes observations of shape ({self.layout.size},) or "
                 f"(batch, {self.layout.size}), got shape {obs.shape}"
             )

@@ -13,7 +13,7 @@ from swarm_env.core.safety import SafetyConfig
 from swarm_env.envs.base import SwarmEnvBase
 from swarm_env.envs.spec import CONTROL_HZ, RENDER_MODES, PlantStep
 from swarm_env.envs.tasks import circle_task
-from swarm_env.errors import InvalidValueError
+from swarm_env.errors import CallOrderError, InvalidValueError
 from swarm_env.robots.model import RobotModel
 from swarm_env.robots.two_loop import TwoLoop
 from swarm_env.robots.world import RobotWorld
@@ -340,7 +340,7 @@ class EnergeticSwarmEnv(SwarmEnvBase):
         from swarm_env.output.render import camera_preset, render_frame
 
         if self._loop is None:
-            raise RuntimeError("the environment is closed")
+            raise CallOrderError("the environment is closed")
         if self.render_mode == "human":
             self._render_human(pace=False)
             return None

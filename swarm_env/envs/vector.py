@@ -40,7 +40,7 @@ from swarm_env.envs.batched_task import BatchedTask
 from swarm_env.envs.expert import ExpertSpec
 from swarm_env.envs.point_mass import EnergeticSwarmPointMassEnv
 from swarm_env.envs.spec import BOUND_REF, EPISODE_SECONDS, MAX_EPISODE_STEPS
-from swarm_env.errors import InvalidValueError
+from swarm_env.errors import CallOrderError, InvalidValueError
 from swarm_env.validation import choice, positive_int
 
 __all__ = ["PointMassVectorEnv"]
@@ -226,14 +226,14 @@ class PointMassVectorEnv(VectorEnv):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every sub-env that did not end last step; reset those that did (NEXT_STEP)."""
         if not self._started:
-            raise RuntimeError("call reset() before step()")
+            raise CallOrderError("call reset() before step()")
         n_env, n = self.num_envs, self.dim
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (n_env, n + 2):
             raise InvalidValueError(f"actions must have shape ({n_env}, {n + 2}), got {a.shape}")
         resetting = self._ended.copy()
         if resetting.any() and self.autoreset_mode == AutoresetMode.DISABLED:
-            raise RuntimeError(
+            raise CallOrderError(
                 f"sub-env(s) {np.flatnonzero(resetting).tolist()} ended: reset them with "
                 "reset(options={'reset_mask': mask}) (autoreset_mode=DISABLED)"
             )

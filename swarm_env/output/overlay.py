@@ -15,6 +15,8 @@ import numpy as np
 from numpy.typing import NDArray
 from PIL import Image, ImageDraw, ImageFont
 
+from swarm_env.errors import InvalidValueError
+
 __all__ = ["FONT_PX", "draw_overlay"]
 
 #: Overlay text height, px, at 360 px image height (scaled with the image).
@@ -47,7 +49,7 @@ def draw_overlay(
         elif isinstance(value, (int, float, np.integer, np.floating)):
             text = f"{float(value):.4g}"
         else:
-            raise ValueError(f"overlay[{key!r}] must be a str or a number, got {value!r}")
+            raise InvalidValueError(f"overlay[{key!r}] must be a str or a number, got {value!r}")
         lines.append(f"{key} = {text}")
     pad = max(2, round(_OVERLAY_PAD_PX * scale))
     if lines:

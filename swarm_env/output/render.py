@@ -32,8 +32,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from PIL import Image, ImageColor, ImageDraw
 
+from swarm_env.errors import InvalidValueError
 from swarm_env.output.overlay import draw_overlay
-from swarm_env.validation import choice
+from swarm_env.validation import choice, finite_array, integer, number, positive_float
 
 __all__ = ["CAMERAS", "Camera", "camera_preset", "overlay_scale", "render_frame"]
 
@@ -86,8 +87,8 @@ class Camera:
 
     Raises
     ------
-    ValueError
-        If a field is out of range (the message names it).
+    InvalidValueError
+        If a field is out of range (the message names it and the range allowed).
     """
 
     target: tuple[float, float] = (0.0, 0.0)
@@ -101,36 +102,22 @@ class Camera:
     far: float = 100.0
 
     def __post_init__(self) -> None:
-        target = tuple(float(c) for c in np.asarray(self.target, dtype=float).reshape(-1))
-        if len(target) != 2 or not all(math.isfinite(c) for c in target):
-            raise ValueError(f"target must be a finite (x, y) pair, got {self.target!r}")
-        object.__setattr__(self, "target", target)
+        target = finite_array("target", self.target).reshape(-1)
+        if target.size != 2:
+            raise InvalidValueError(f"target must be a finite (x, y) pair, got {self.target!r}")
+        object.__setattr__(self, "target", (float(target[0]), float(target[1])))
         for name in ("width", "height"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
-            object.__setattr__(self, name, int(value))
-        checks = {
-            "distance": lambda x: x > 0.0,
-            "pitch": lambda x: -90.0 <= x <= 90.0,
-            "yaw": lambda x: True,
-            "fov": lambda x: 0.0 < x < 180.0,
-            "near": lambda x: x > 0.0,
-            "far": lambda x: x > self.near,
-        }
-        allowed = {
-            "distance": "> 0",
-            "pitch": "in [-90, 90]",
-            "yaw": "finite",
-            "fov": "in (0, 180)",
-            "near": "> 0",
-            "far": "> near",
-        }
-        for name, ok in checks.items():
-            value = float(getattr(self, name))
-            if not math.isfinite(value) or not ok(value):
-                raise ValueError(f"{name} must be {allowed[name]}, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, integer(name, getattr(self, name), 1))
+        for name, lo, hi, lo_open, hi_open in (
+            ("distance", 0.0, math.inf, True, False),
+            ("pitch", -90.0, 90.0, False, False),
+            ("yaw", -math.inf, math.inf, False, False),
+            ("fov", 0.0, 180.0, True, True),
+            ("near", 0.0, math.inf, True, False),
+        ):
+            value = number(name, getattr(self, name), lo, hi, lo_open=lo_open, hi_open=hi_open)
             object.__setattr__(self, name, value)
+        object.__setattr__(self, "far", number("far", self.far, self.near, lo_open=True))
 
     @classmethod
     def framing(
@@ -166,17 +153,13 @@ class Camera:
 
         Raises
         ------
-        ValueError
-            If ``radius`` is not positive or ``margin`` is negative.
+        InvalidValueError
+            If ``radius`` is not positive, ``margin`` is negative or ``fov`` is outside
+            (0, 180).
         """
-        radius = float(radius)
-        margin = float(margin)
-        if not math.isfinite(radius) or radius <= 0.0:
-            raise ValueError(f"radius must be a positive number of metres, got {radius!r}")
-        if not math.isfinite(margin) or margin < 0.0:
-            raise ValueError(f"margin must be >= 0 metres, got {margin!r}")
-        if not 0.0 < float(fov) < 180.0:
-            raise ValueError(f"fov must be in (0, 180) degrees, got {fov!r}")
+        radius = positive_float("radius", radius)
+        margin = positive_float("margin", margin, allow_zero=True)
+        fov = number("fov", fov, 0.0, 180.0, lo_open=True, hi_open=True)
         half_height = math.tan(math.radians(fov) / 2.0)  # visible half-height per metre
         half_extent = half_height * min(1.0, width / height)
         distance = (radius + margin) / half_extent
@@ -313,7 +296,9 @@ class Camera:
         """
         pts = np.asarray(points, dtype=float)
         if pts.ndim != 2 or pts.shape[1] not in (2, 3):
-            raise ValueError(f"points must be a (K, 2) or (K, 3) array, got shape {pts.shape}")
+            raise InvalidValueError(
+                f"points must be a (K, 2) or (K, 3) array, got shape {pts.shape}"
+            )
         homogeneous = np.ones((pts.shape[0], 4))
         homogeneous[:, : pts.shape[1]] = pts
         if pts.shape[1] == 2:
@@ -401,10 +386,14 @@ def _draw_ground(
     draw = ImageDraw.Draw(canvas)
     for index, entry in enumerate(paths):
         if not 2 <= len(entry) <= 3:
-            raise ValueError(f"paths[{index}] must be (points, color[, width]), got {entry!r}")
+            raise InvalidValueError(
+                f"paths[{index}] must be (points, color[, width]), got {entry!r}"
+            )
         points = np.asarray(entry[0], dtype=float)
         if points.ndim != 2 or points.shape[1] != 2:
-            raise ValueError(f"paths[{index}] points must be (K, 2), got shape {points.shape}")
+            raise InvalidValueError(
+                f"paths[{index}] points must be (K, 2), got shape {points.shape}"
+            )
         fill = _color(entry[1], f"paths[{index}] color")
         width = int(entry[2]) if len(entry) == 3 else _PATH_WIDTH_PX
         width = max(1, round(width * scale))
@@ -414,11 +403,13 @@ def _draw_ground(
                 draw.line(run, fill=fill, width=width)
     for index, entry in enumerate(markers):
         if len(entry) not in (2, 3):
-            raise ValueError(f"markers[{index}] must be ((x, y), color[, 'ring']), got {entry!r}")
+            raise InvalidValueError(
+                f"markers[{index}] must be ((x, y), color[, 'ring']), got {entry!r}"
+            )
         ring = len(entry) == 3 and entry[2] == "ring"
         point = np.asarray(entry[0], dtype=float).reshape(-1)
         if point.shape != (2,):
-            raise ValueError(f"markers[{index}] position must be (x, y), got {entry[0]!r}")
+            raise InvalidValueError(f"markers[{index}] position must be (x, y), got {entry[0]!r}")
         fill = _color(entry[1], f"markers[{index}] color")
         pixels, visible = camera.project(point[None, :])
         if visible[0]:
@@ -464,13 +455,15 @@ def _color(value: Color, what: str) -> tuple[int, ...]:
         try:
             return tuple(ImageColor.getrgb(value))
         except ValueError:
-            raise ValueError(f"{what}: unknown colour {value!r}") from None
+            raise InvalidValueError(f"{what}: unknown colour {value!r}") from None
     try:
         rgb = tuple(int(c) for c in value)
     except (TypeError, ValueError):
-        raise ValueError(f"{what} must be a colour string or RGB ints, got {value!r}") from None
+        raise InvalidValueError(
+            f"{what} must be a colour string or RGB ints, got {value!r}"
+        ) from None
     if len(rgb) not in (3, 4) or not all(0 <= c <= 255 for c in rgb):
-        raise ValueError(f"{what} must be 3 or 4 ints in 0..255, got {value!r}")
+        raise InvalidValueError(f"{what} must be 3 or 4 ints in 0..255, got {value!r}")
     return rgb
 
 

@@ -17,6 +17,8 @@ import imageio.v3 as iio3
 import numpy as np
 from numpy.typing import ArrayLike
 
+from swarm_env.errors import CallOrderError, InvalidValueError, MissingFileError
+
 __all__ = ["ALLOWED_SUFFIXES", "VideoWriter"]
 
 #: File suffixes VideoWriter can write.
@@ -60,18 +62,18 @@ class VideoWriter:
         self.path = Path(path)
         suffix = self.path.suffix.lower()
         if suffix not in ALLOWED_SUFFIXES:
-            raise ValueError(
+            raise InvalidValueError(
                 f"unsupported video suffix {self.path.suffix!r} in {str(path)!r}; "
                 f"allowed: {', '.join(ALLOWED_SUFFIXES)}"
             )
         try:
             rate = float(fps)
         except (TypeError, ValueError):
-            raise ValueError(f"fps must be a positive number, got {fps!r}") from None
+            raise InvalidValueError(f"fps must be a positive number, got {fps!r}") from None
         if not math.isfinite(rate) or rate <= 0.0:
-            raise ValueError(f"fps must be a positive number, got {fps!r}")
+            raise InvalidValueError(f"fps must be a positive number, got {fps!r}")
         if not self.path.parent.is_dir():
-            raise FileNotFoundError(f"output directory does not exist: {self.path.parent}")
+            raise MissingFileError(f"output directory does not exist: {self.path.parent}")
         self.fps = rate
         self.suffix = suffix
         self._writer: Any = None
@@ -106,20 +108,22 @@ class VideoWriter:
             If the writer is closed.
         """
         if self._closed:
-            raise RuntimeError(f"VideoWriter for {self.path} is closed")
+            raise CallOrderError(f"VideoWriter for {self.path} is closed")
         image = np.asarray(frame)
         if image.dtype != np.uint8:
-            raise ValueError(
+            raise InvalidValueError(
                 f"frame must be a uint8 array, got dtype {image.dtype}; "
                 "convert e.g. with (frame * 255).astype(np.uint8)"
             )
         if image.ndim != 3 or image.shape[2] not in (3, 4):
-            raise ValueError(f"frame must have shape (H, W, 3) or (H, W, 4), got {image.shape}")
+            raise InvalidValueError(
+                f"frame must have shape (H, W, 3) or (H, W, 4), got {image.shape}"
+            )
         image = image[:, :, :3]
         if self._shape is None:
             self._shape = (image.shape[0], image.shape[1])
         elif image.shape[:2] != self._shape:
-            raise ValueError(
+            raise InvalidValueError(
                 f"frame size {image.shape[:2]} differs from the first frame's {self._shape}"
             )
         if self._writer is None:

@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 from swarm_env.envs import register_envs
+from swarm_env.errors import InvalidValueError
 from swarm_env.rl.config import check_env_id
 
 __all__ = [
@@ -175,7 +176,7 @@ def check_compatible(trained: Mapping[str, Any], env: gym.Env, *, what: str = "t
     here = env_signature(env)
     env_id = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
     if trained["action_mode"] != here["action_mode"]:
-        raise ValueError(
+        raise InvalidValueError(
             f"{what} was trained with action_mode={trained['action_mode']!r} but {env_id} "
             f"has action_mode={here['action_mode']!r}; evaluate it with "
             f"action_mode={trained['action_mode']!r}"
@@ -185,7 +186,7 @@ def check_compatible(trained: Mapping[str, Any], env: gym.Env, *, what: str = "t
         ("action_shape", "action shape"),
     ):
         if list(trained[key]) != list(here[key]):
-            raise ValueError(
+            raise InvalidValueError(
                 f"{what} expects {label} {tuple(trained[key])} but {env_id} has "
                 f"{tuple(here[key])} (task {here['task']!r}, {here['num_members']} members, "
                 f"dim {here['dim']}); only the default six-member planar circle task "
@@ -198,13 +199,13 @@ def check_compatible(trained: Mapping[str, Any], env: gym.Env, *, what: str = "t
             for i, (a, b) in enumerate(zip(names, here["observation_names"], strict=False))
             if a != b
         )
-        raise ValueError(
+        raise InvalidValueError(
             f"{what} expects a different observation layout than {env_id}: entry {bad} is "
             f"{names[bad]!r} in training and {here['observation_names'][bad]!r} here"
         )
     key = "action_scale" if here["action_mode"] == "virtual" else "residual_scale"
     if not np.allclose(trained[key], here[key], rtol=1e-9, atol=0.0):
-        raise ValueError(
+        raise InvalidValueError(
             f"{what} was trained with {key} {trained[key]} but {env_id} has {here[key]}: "
             f"the same action would mean a different virtual input"
         )

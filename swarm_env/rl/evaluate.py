@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.errors import SimulationError
 from swarm_env.rl.policies import PolicySpec, make_agent, parse_policies
 from swarm_env.rl.reports import transfer_rows as build_transfer_rows
 from swarm_env.rl.reports import write_outputs
@@ -89,7 +90,7 @@ def _check_pairing(records: Mapping[str, list[EpisodeRecord]]) -> None:
                 and np.array_equal(a.t[:k], b.t[:k])
                 and np.array_equal(a.disturbance[:k], b.disturbance[:k])
             ):
-                raise RuntimeError(
+                raise SimulationError(
                     f"episode {a.episode} (seed {a.seed}) of {label!r} did not start from the "
                     f"same state or see the same disturbance as {labels[0]!r}"
                 )

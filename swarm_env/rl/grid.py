@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from swarm_env.errors import InvalidValueError
 from swarm_env.rl.config import check_algo, check_env_id, load_config
 
 __all__ = ["GridResult", "grid_jobs", "run_grid", "train_job"]
@@ -88,14 +89,14 @@ def grid_jobs(
     check_env_id(env_id)
     for name, axis in (("algos", algos), ("seeds", seeds), ("action_modes", action_modes)):
         if not axis:
-            raise ValueError(f"{name} must not be empty")
+            raise InvalidValueError(f"{name} must not be empty")
         if len(set(axis)) != len(axis):
-            raise ValueError(f"{name} has duplicates: {list(axis)}")
+            raise InvalidValueError(f"{name} has duplicates: {list(axis)}")
     for s in seeds:
         if isinstance(s, bool) or not isinstance(s, int) or s < 0:
-            raise ValueError(f"seeds must be integers >= 0, got {s!r}")
+            raise InvalidValueError(f"seeds must be integers >= 0, got {s!r}")
     if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
-        raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+        raise InvalidValueError(f"steps must be an integer >= 1, got {steps!r}")
     runs = Path(out) / "runs"
     jobs = []
     for algo in algos:

@@ -24,6 +24,7 @@ import numpy as np
 
 from swarm_env.envs.expert import ExpertPolicy
 from swarm_env.envs.vector import PointMassVectorEnv
+from swarm_env.errors import InvalidTypeError, InvalidValueError
 
 __all__ = ["CloneConfig", "clone_expert", "fit_layer_path", "policy_actions", "warm_up_critic"]
 
@@ -155,7 +156,7 @@ def clone_expert(
         kwargs["max_episode_steps"] = int(max_episode_steps)
     env = PointMassVectorEnv(cfg.n_envs, **kwargs)
     if env.action_mode != "virtual":
-        raise ValueError("behaviour cloning of the expert needs action_mode='virtual'")
+        raise InvalidValueError("behaviour cloning of the expert needs action_mode='virtual'")
     expert = ExpertPolicy(env)
     rng = np.random.default_rng([seed, 0xB0C])
     obs, _ = env.reset(seed=seed)
@@ -291,7 +292,7 @@ def fit_layer_path(
             policy.extract_features(probe, policy.pi_features_extractor)
         )
     if latent.shape[1] < n_obs or not torch.equal(latent[:, -n_obs:], probe):
-        raise TypeError("fit_layer_path needs a policy whose head reads the observation "
+        raise InvalidTypeError("fit_layer_path needs a policy whose head reads the observation "
                         "last in its latent (SkipMlpPolicy)")  # fmt: skip
     inside = (np.abs(obs[:, sliding]) < 1.0) & (np.abs(target) < 1.0)
     with torch.no_grad():

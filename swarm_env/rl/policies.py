@@ -36,6 +36,7 @@ import numpy as np
 
 from swarm_env.envs.expert import ExpertPolicy
 from swarm_env.envs.spec import ACTION_MODES
+from swarm_env.errors import InvalidValueError, MissingFileError
 from swarm_env.rl.envs import check_compatible
 
 __all__ = [
@@ -91,12 +92,12 @@ def read_model_meta(path: str | Path) -> dict[str, Any]:
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"model file not found: {path}")
+        raise MissingFileError(f"model file not found: {path}")
     try:
         with zipfile.ZipFile(path) as zf:
             data = json.loads(zf.read("data"))
     except (zipfile.BadZipFile, KeyError, ValueError) as exc:
-        raise ValueError(f"{path} is not a stable-baselines3 model zip ({exc})") from None
+        raise InvalidValueError(f"{path} is not a stable-baselines3 model zip ({exc})") from None
     meta = data.get("swarm_env_meta")
     if not isinstance(meta, dict) or "action_mode" not in meta:
         # fall back on the train.json of the run folder (checkpoints are one level down)
@@ -112,7 +113,7 @@ def read_model_meta(path: str | Path) -> dict[str, Any]:
                     "normalize": summary["normalize"] is not None,
                     "signature": summary["env_signature"],
                 }
-        raise ValueError(
+        raise InvalidValueError(
             f"{path} has no swarm_env metadata and no train.json beside it: "
             "save models with `energetic-swarm train`"
         )
@@ -163,16 +164,20 @@ def parse_policies(policies: str | list[str], default_mode: str | None = None) -
     items = policies.split(",") if isinstance(policies, str) else list(policies)
     items = [p.strip() for p in items if p.strip()]
     if not items:
-        raise ValueError("no policies given; use e.g. expert,zero,random,runs/x/best_model.zip")
+        raise InvalidValueError(
+            "no policies given; use e.g. expert,zero,random,runs/x/best_model.zip"
+        )
     if default_mode is not None and default_mode not in ACTION_MODES:
-        raise ValueError(f"action mode must be one of {list(ACTION_MODES)}, got {default_mode!r}")
+        raise InvalidValueError(
+            f"action mode must be one of {list(ACTION_MODES)}, got {default_mode!r}"
+        )
     specs: list[PolicySpec] = []
     for item in items:
         name, mode = item, None
         if "@" in item:
             name, _, mode = item.rpartition("@")
             if mode not in ACTION_MODES:
-                raise ValueError(
+                raise InvalidValueError(
                     f"policy {item!r}: unknown action mode {mode!r}; allowed: {list(ACTION_MODES)}"
                 )
         if name in BUILTIN_POLICIES:
@@ -182,7 +187,7 @@ def parse_policies(policies: str | list[str], default_mode: str | None = None) -
             specs.append(PolicySpec(label, name, mode))
             continue
         if not name.endswith(".zip"):
-            raise ValueError(
+            raise InvalidValueError(
                 f"unknown policy {name!r}; allowed: {list(BUILTIN_POLICIES)} or a model "
                 "PATH.zip saved by `energetic-swarm train`"
             )
@@ -191,7 +196,7 @@ def parse_policies(policies: str | list[str], default_mode: str | None = None) -
         stored = meta["action_mode"]
         asked = mode or default_mode
         if asked is not None and asked != stored:
-            raise ValueError(
+            raise InvalidValueError(
                 f"model {path} was trained with action_mode={stored!r} but action_mode="
                 f"{asked!r} was asked for; its env must use action_mode={stored!r}"
             )
@@ -199,7 +204,7 @@ def parse_policies(policies: str | list[str], default_mode: str | None = None) -
     labels = [s.label for s in specs]
     if len(set(labels)) != len(labels):
         dup = sorted({x for x in labels if labels.count(x) > 1})
-        raise ValueError(f"policies {dup} are given more than once")
+        raise InvalidValueError(f"policies {dup} are given more than once")
     return specs
 
 
@@ -261,7 +266,7 @@ class _Model:
         if spec.meta.get("normalize"):
             stats = stats_path_for(spec.path)
             if not stats.is_file():
-                raise FileNotFoundError(
+                raise MissingFileError(
                     f"model {spec.path} was trained with VecNormalize but its statistics "
                     f"{stats} are missing"
                 )

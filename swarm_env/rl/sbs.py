@@ -17,6 +17,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from swarm_env.envs.spec import CONTROL_HZ
+from swarm_env.errors import InvalidValueError
 from swarm_env.rl.envs import make_env
 from swarm_env.rl.policies import PolicySpec, make_agent, parse_policies
 
@@ -49,7 +50,9 @@ def label_frame(frame: np.ndarray, title: str, detail: str = "") -> np.ndarray:
 def side_by_side(left: np.ndarray, right: np.ndarray, gap: int = 4) -> np.ndarray:
     """Two frames of the same height next to each other, with a white gap."""
     if left.shape[0] != right.shape[0]:
-        raise ValueError(f"frames must have the same height, got {left.shape} and {right.shape}")
+        raise InvalidValueError(
+            f"frames must have the same height, got {left.shape} and {right.shape}"
+        )
     sep = np.full((left.shape[0], gap, 3), 255, dtype=np.uint8)
     return np.concatenate([left[:, :, :3], sep, right[:, :, :3]], axis=1)
 
@@ -118,12 +121,14 @@ def side_by_side_video(
 
     path = Path(out)
     if path.suffix.lower() not in ALLOWED_SUFFIXES:
-        raise ValueError(f"video file must end with one of {list(ALLOWED_SUFFIXES)}, got {path}")
+        raise InvalidValueError(
+            f"video file must end with one of {list(ALLOWED_SUFFIXES)}, got {path}"
+        )
     if isinstance(fps, bool) or not isinstance(fps, int) or fps < 1 or CONTROL_HZ % fps:
         allowed = [d for d in range(1, CONTROL_HZ + 1) if CONTROL_HZ % d == 0]
-        raise ValueError(f"fps must divide {CONTROL_HZ}, one of {allowed}, got {fps!r}")
+        raise InvalidValueError(f"fps must divide {CONTROL_HZ}, one of {allowed}, got {fps!r}")
     if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
-        raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+        raise InvalidValueError(f"steps must be an integer >= 1, got {steps!r}")
     specs: list[PolicySpec] = parse_policies([expert, policy])
     size = {k: v for k, v in (("width", width), ("height", height)) if v is not None}
     envs = [

@@ -20,6 +20,7 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from swarm_env.envs.vector import PointMassVectorEnv
+from swarm_env.errors import InvalidValueError, UnknownOptionError, UnsupportedAttributeError
 
 __all__ = ["BatchedVecEnv"]
 
@@ -65,7 +66,7 @@ class BatchedVecEnv(VecEnv):
             float(shaping.pop("max_potential_error", math.inf)),
         )
         if shaping:
-            raise TypeError(f"unknown training_wrapper key(s) {sorted(shaping)}")
+            raise UnknownOptionError(f"unknown training_wrapper key(s) {sorted(shaping)}")
         task = self.venv.task
         self._targets = (task.temperature_target, task.potential_target)
         self._actions: np.ndarray | None = None
@@ -81,7 +82,7 @@ class BatchedVecEnv(VecEnv):
     def _options_for_all(self) -> dict[str, Any] | None:
         opts = self._options[0] if self._options else None
         if self._options and any(o != opts for o in self._options):
-            raise ValueError("BatchedVecEnv resets every sub-env with the same options")
+            raise InvalidValueError("BatchedVecEnv resets every sub-env with the same options")
         return dict(opts) if opts else None
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -136,12 +137,14 @@ class BatchedVecEnv(VecEnv):
         return [value for _ in self._indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        raise AttributeError("BatchedVecEnv sub-envs share one batched env: attributes are fixed")
+        raise UnsupportedAttributeError(
+            "BatchedVecEnv sub-envs share one batched env: attributes are fixed"
+        )
 
     def env_method(
         self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any
     ) -> list[Any]:
-        raise AttributeError(f"BatchedVecEnv has no per-sub-env method {method_name!r}")
+        raise UnsupportedAttributeError(f"BatchedVecEnv has no per-sub-env method {method_name!r}")
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
         return [False for _ in self._indices(indices)]

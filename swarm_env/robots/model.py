@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from swarm_env.assets import asset_path
+from swarm_env.errors import ConfigError, MissingFileError
+from swarm_env.validation import positive_float
 
 __all__ = [
     "DEFAULT_URDF",
@@ -51,7 +53,7 @@ class RobotModel:
 
     Raises
     ------
-    ValueError
+    InvalidValueError
         If a number is not finite and positive (the message names the field).
     """
 
@@ -63,16 +65,7 @@ class RobotModel:
 
     def __post_init__(self) -> None:
         for name in ("wheel_radius", "axle_length", "max_wheel_speed", "body_radius"):
-            value = getattr(self, name)
-            try:
-                number = float(value)
-            except (TypeError, ValueError):
-                raise ValueError(
-                    f"{name} must be a positive finite number, got {value!r}"
-                ) from None
-            if not math.isfinite(number) or number <= 0.0:
-                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-            object.__setattr__(self, name, number)
+            object.__setattr__(self, name, positive_float(name, getattr(self, name)))
         if self.urdf_path is not None:
             object.__setattr__(self, "urdf_path", Path(self.urdf_path))
 
@@ -103,19 +96,19 @@ class RobotModel:
 
         Raises
         ------
-        FileNotFoundError
-            If the file does not exist.
-        ValueError
+        MissingFileError
+            If the file does not exist (a ``FileNotFoundError``).
+        ConfigError
             If the file is not valid XML, a required element or attribute is missing, the
             wheels differ in radius, a wheel's shapes disagree, or a number is not positive.
         """
         urdf = asset_path(DEFAULT_URDF) if path is None else Path(path)
         if not urdf.is_file():
-            raise FileNotFoundError(f"URDF file not found: {urdf}")
+            raise MissingFileError(f"URDF file not found: {urdf}")
         try:
             root = ET.parse(urdf).getroot()
         except ET.ParseError as exc:
-            raise ValueError(f"{urdf} is not valid XML: {exc}") from None
+            raise ConfigError(f"{urdf} is not valid XML: {exc}") from None
         links = {link.get("name"): link for link in root.iter("link")}
         joints = {joint.get("name"): joint for joint in root.iter("joint")}
 
@@ -123,11 +116,11 @@ class RobotModel:
         for joint_name in (LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT):
             joint = joints.get(joint_name)
             if joint is None:
-                raise ValueError(
+                raise ConfigError(
                     f"{urdf}: no joint named {joint_name!r}; joints present: {sorted(joints)}"
                 )
             if joint.get("type") not in _WHEEL_JOINT_TYPES:
-                raise ValueError(
+                raise ConfigError(
                     f"{urdf}: joint {joint_name!r} has type {joint.get('type')!r}, "
                     f"allowed: {list(_WHEEL_JOINT_TYPES)}"
                 )
@@ -136,19 +129,19 @@ class RobotModel:
             origins.append(_floats(xyz, 3, f"{urdf}: joint {joint_name!r} origin xyz"))
             limit = joint.find("limit")
             if limit is None or limit.get("velocity") is None:
-                raise ValueError(f"{urdf}: joint {joint_name!r} needs <limit velocity=...>")
+                raise ConfigError(f"{urdf}: joint {joint_name!r} needs <limit velocity=...>")
             limits.append(_floats(limit.get("velocity"), 1, f"{urdf}: {joint_name} velocity")[0])
             child, parent = joint.find("child"), joint.find("parent")
             if child is None or parent is None:
-                raise ValueError(f"{urdf}: joint {joint_name!r} needs <parent> and <child>")
+                raise ConfigError(f"{urdf}: joint {joint_name!r} needs <parent> and <child>")
             parents.add(parent.get("link"))
             radii.append(_wheel_radius(urdf, links, child.get("link")))
 
         if not math.isclose(radii[0], radii[1], rel_tol=1e-9):
             # The unicycle conversion assumes one wheel radius.
-            raise ValueError(f"{urdf}: wheel radii differ ({radii[0]} m vs {radii[1]} m)")
+            raise ConfigError(f"{urdf}: wheel radii differ ({radii[0]} m vs {radii[1]} m)")
         if len(parents) != 1:
-            raise ValueError(f"{urdf}: the wheel joints have different parents {sorted(parents)}")
+            raise ConfigError(f"{urdf}: the wheel joints have different parents {sorted(parents)}")
         box = _box_size(urdf, links, parents.pop())
         return cls(
             wheel_radius=radii[0],
@@ -163,13 +156,13 @@ class RobotModel:
 
 
 def _floats(text: str | None, count: int, what: str) -> list[float]:
-    """Parse ``count`` whitespace-separated floats or raise ValueError naming ``what``."""
+    """Parse ``count`` whitespace-separated floats or raise ConfigError naming ``what``."""
     try:
         values = [float(item) for item in (text or "").split()]
     except ValueError:
         values = []
     if len(values) != count:
-        raise ValueError(f"{what} must be {count} number(s), got {text!r}")
+        raise ConfigError(f"{what} must be {count} number(s), got {text!r}")
     return values
 
 
@@ -177,7 +170,7 @@ def _wheel_radius(urdf: Path, links: dict[str | None, ET.Element], link_name: st
     """Radius shared by all cylinder/sphere shapes (visual and collision) of a wheel link."""
     link = links.get(link_name)
     if link is None:
-        raise ValueError(f"{urdf}: link {link_name!r} not found; links present: {sorted(links)}")
+        raise ConfigError(f"{urdf}: link {link_name!r} not found; links present: {sorted(links)}")
     radii = {}
     for section in ("collision", "visual"):
         for element in link.iter(section):
@@ -187,10 +180,12 @@ def _wheel_radius(urdf: Path, links: dict[str | None, ET.Element], link_name: st
                     what = f"{urdf}: link {link_name!r} {section} {shape} radius"
                     radii[f"{section} {shape}"] = _floats(geometry.get("radius"), 1, what)[0]
     if not radii:
-        raise ValueError(f"{urdf}: link {link_name!r} has no cylinder or sphere geometry")
+        raise ConfigError(f"{urdf}: link {link_name!r} has no cylinder or sphere geometry")
     values = list(radii.values())
     if not all(math.isclose(r, values[0], rel_tol=1e-9) for r in values):
-        raise ValueError(f"{urdf}: link {link_name!r} shapes disagree on the wheel radius: {radii}")
+        raise ConfigError(
+            f"{urdf}: link {link_name!r} shapes disagree on the wheel radius: {radii}"
+        )
     return values[0]
 
 
@@ -200,11 +195,11 @@ def _box_size(
     """Size (x, y, z) of the first box of a link, collision shape preferred, else visual."""
     link = links.get(link_name)
     if link is None:
-        raise ValueError(f"{urdf}: link {link_name!r} not found; links present: {sorted(links)}")
+        raise ConfigError(f"{urdf}: link {link_name!r} not found; links present: {sorted(links)}")
     for section in ("collision", "visual"):
         for element in link.iter(section):
             geometry = element.find("geometry/box")
             if geometry is not None:
                 what = f"{urdf}: link {link_name!r} box size"
                 return _floats(geometry.get("size"), 3, what)
-    raise ValueError(f"{urdf}: chassis link {link_name!r} has no <box size=...> geometry")
+    raise ConfigError(f"{urdf}: chassis link {link_name!r} has no <box size=...> geometry")

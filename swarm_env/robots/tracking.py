@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from swarm_env.errors import InvalidValueError
 from swarm_env.robots.model import RobotModel
 from swarm_env.validation import finite_array, positive_float
 
@@ -81,9 +82,9 @@ class DFLTracker:
         self, num_robots: int, kp: float = 4.0, kd: float = 4.0, xi_min: float = 0.1
     ) -> None:
         if isinstance(num_robots, bool) or not isinstance(num_robots, (int, np.integer)):
-            raise ValueError(f"num_robots must be a positive int, got {num_robots!r}")
+            raise InvalidValueError(f"num_robots must be a positive int, got {num_robots!r}")
         if num_robots < 1:
-            raise ValueError(f"num_robots must be a positive int, got {num_robots!r}")
+            raise InvalidValueError(f"num_robots must be a positive int, got {num_robots!r}")
         self.num_robots = int(num_robots)
         self.kp = positive_float("kp", kp)
         self.kd = positive_float("kd", kd)
@@ -270,7 +271,7 @@ class DFLTracker:
         """
         vv = np.atleast_1d(np.asarray(v, dtype=float))
         if vv.ndim != 1:
-            raise ValueError(f"v must be a 1-D (N,) array, got shape {vv.shape}")
+            raise InvalidValueError(f"v must be a 1-D (N,) array, got shape {vv.shape}")
         ww = finite_array("omega", np.atleast_1d(np.asarray(omega, dtype=float)), vv.shape)
         finite_array("v", vv, vv.shape)
         return wheel_command(vv, ww, robot)
@@ -319,7 +320,7 @@ def integrate_unicycle(pose: ArrayLike, v: ArrayLike, omega: ArrayLike, dt: floa
     """
     q = np.asarray(pose, dtype=float)
     if q.ndim != 2 or q.shape[1] != 3:
-        raise ValueError(f"pose must be an (N, 3) array, got shape {q.shape}")
+        raise InvalidValueError(f"pose must be an (N, 3) array, got shape {q.shape}")
     q = finite_array("pose", q, q.shape)
     n = q.shape[0]
     vv = finite_array("v", np.broadcast_to(np.asarray(v, dtype=float), (n,)), (n,))

@@ -30,7 +30,7 @@ import numpy as np
 
 from swarm_env.core.neighbours import closest_distance
 from swarm_env.core.simulation import StepRecord, SwarmSimulation
-from swarm_env.errors import InvalidValueError
+from swarm_env.errors import CallOrderError, InvalidValueError
 from swarm_env.robots.tracking import DFLTracker, wheel_command
 from swarm_env.validation import integer, positive_float
 
@@ -268,7 +268,7 @@ class TwoLoop:
     def robot_state(self) -> RobotState:
         """Robot state at the current tick."""
         if self._robot_state is None:
-            raise RuntimeError("call reset() first")
+            raise CallOrderError("call reset() first")
         return self._robot_state
 
     @property

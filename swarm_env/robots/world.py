@@ -23,7 +23,13 @@ import pybullet as p
 import pybullet_data
 from numpy.typing import ArrayLike, NDArray
 
-from swarm_env.errors import DisplayUnavailableError, NotCopyableError
+from swarm_env.errors import (
+    CallOrderError,
+    DisplayUnavailableError,
+    InvalidValueError,
+    NotCopyableError,
+    SimulationError,
+)
 from swarm_env.robots.model import LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT, RobotModel
 from swarm_env.robots.state import GROUND_RGBA, ROBOT_COLORS, RobotState, display_available
 from swarm_env.validation import finite_array, integer
@@ -94,7 +100,7 @@ class RobotWorld:
         integer("physics_hz", physics_hz, 1)
         self.robot = RobotModel.from_urdf() if robot is None else robot
         if self.robot.urdf_path is None:
-            raise ValueError("robot.urdf_path is None; RobotWorld needs a URDF to load")
+            raise InvalidValueError("robot.urdf_path is None; RobotWorld needs a URDF to load")
         self.num_robots = int(num_robots)
         self.physics_hz = int(physics_hz)
         self.dt = 1.0 / self.physics_hz
@@ -114,7 +120,7 @@ class RobotWorld:
             )
         client = p.connect(p.GUI if self.gui else p.DIRECT)
         if client < 0:
-            raise RuntimeError("could not connect to a PyBullet physics server")
+            raise SimulationError("could not connect to a PyBullet physics server")
         self._client = client
         try:
             self._build(Path(self.robot.urdf_path))
@@ -161,12 +167,12 @@ class RobotWorld:
             names[info[1].decode()] = (j, info)
         missing = [n for n in (LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT) if n not in names]
         if missing:
-            raise RuntimeError(f"{urdf}: joints {missing} not found; joints: {sorted(names)}")
+            raise SimulationError(f"{urdf}: joints {missing} not found; joints: {sorted(names)}")
         self._wheels = [names[LEFT_WHEEL_JOINT][0], names[RIGHT_WHEEL_JOINT][0]]
         # Motor torque limit from the URDF's <limit effort> (PyBullet's jointMaxForce).
         self._wheel_force = [names[LEFT_WHEEL_JOINT][1][10], names[RIGHT_WHEEL_JOINT][1][10]]
         if min(self._wheel_force) <= 0.0:
-            raise RuntimeError(f"{urdf}: wheel joints need a positive <limit effort>")
+            raise SimulationError(f"{urdf}: wheel joints need a positive <limit effort>")
         motorised = [
             j
             for j, info in names.values()
@@ -242,12 +248,14 @@ class RobotWorld:
         try:
             period = float(control_period)
         except (TypeError, ValueError):
-            raise ValueError(f"control_period must be a number, got {control_period!r}") from None
+            raise InvalidValueError(
+                f"control_period must be a number, got {control_period!r}"
+            ) from None
         if not math.isfinite(period) or period <= 0.0:
-            raise ValueError(f"control_period must be positive, got {control_period!r}")
+            raise InvalidValueError(f"control_period must be positive, got {control_period!r}")
         n = round(period * self.physics_hz)
         if n < 1 or abs(n / self.physics_hz - period) > 1e-9:
-            raise ValueError(
+            raise InvalidValueError(
                 f"control_period {period!r} s is not an integer multiple of the physics step "
                 f"1/{self.physics_hz} s; allowed: k/{self.physics_hz} s for integer k >= 1"
             )
@@ -295,7 +303,7 @@ class RobotWorld:
         half = 0.5 * self.robot.axle_length
         wheel = np.stack(((v - w * half), (v + w * half)), axis=1) / self.robot.wheel_radius
         if np.any(np.abs(wheel) > self.robot.max_wheel_speed):
-            raise ValueError(
+            raise InvalidValueError(
                 f"speeds/yaw_rates need wheel speeds up to {np.abs(wheel).max():.1f} rad/s; "
                 f"allowed: |wheel speed| <= max_wheel_speed = {self.robot.max_wheel_speed} rad/s"
             )
@@ -410,7 +418,7 @@ class RobotWorld:
             If ``n`` is not a positive int.
         """
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise ValueError(f"n must be a positive int, got {n!r}")
+            raise InvalidValueError(f"n must be a positive int, got {n!r}")
         cid = self._cid()
         for _ in range(int(n)):
             p.stepSimulation(physicsClientId=cid)
@@ -551,5 +559,5 @@ class RobotWorld:
 
     def _cid(self) -> int:
         if self._client is None:
-            raise RuntimeError("RobotWorld is closed")
+            raise CallOrderError("RobotWorld is closed")
         return self._client

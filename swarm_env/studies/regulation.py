@@ -8,6 +8,7 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
+from swarm_env.errors import SimulationError
 from swarm_env.output.recording import Recorder, RunResult, swarm_metrics, write_json
 from swarm_env.scenarios.regulation import RegulationConfig, build_regulation
 
@@ -62,5 +63,5 @@ def run_regulation(
         if len(rec):
             result.files["plot"] = str(plot_regulation(series, metrics, out / "regulation.png"))
     if error is not None:
-        raise RuntimeError(f"regulation run failed after {len(rec)} steps: {error}")
+        raise SimulationError(f"regulation run failed after {len(rec)} steps: {error}")
     return result

@@ -83,20 +83,19 @@ def parse_seeds(text: str) -> list[int]:
     InvalidValueError
         For anything else, or a repeated seed.
     """
-    seeds: list[int] = []
+    ranges: list[tuple[int, int]] = []
     try:
         for part in str(text).split(","):
             lo, _, hi = part.strip().partition("-")
-            a = int(lo)
-            b = int(hi) if hi else a
-            if a < 0 or b < a:
-                raise ValueError
-            seeds.extend(range(a, b + 1))
+            ranges.append((int(lo), int(hi) if hi else int(lo)))
     except ValueError:
+        ranges = []  # not integers: refused below
+    if not ranges or any(a < 0 or b < a for a, b in ranges):
         raise InvalidValueError(
             f"seeds must look like '0-99', '7' or '0-9,20' (non-negative, ranges low-high), "
             f"got {text!r}"
-        ) from None
+        )
+    seeds = [seed for a, b in ranges for seed in range(a, b + 1)]
     if len(set(seeds)) != len(seeds):
         raise InvalidValueError(f"seeds {text!r} repeat a seed")
     return seeds

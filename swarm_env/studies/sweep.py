@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from swarm_env.errors import StaleResultError
+from swarm_env.errors import InvalidTypeError, InvalidValueError, StaleResultError
 
 __all__ = ["SweepReport", "run_sweep", "load_results", "write_json_atomic", "KEY_PATTERN"]
 
@@ -167,7 +167,7 @@ def _run_job(fn: Callable[[dict[str, Any]], dict], key: str, params: dict[str, A
     try:
         result = fn(params)
         if not isinstance(result, dict):
-            raise TypeError(f"job function must return a dict, got {type(result).__name__}")
+            raise InvalidTypeError(f"job function must return a dict, got {type(result).__name__}")
         result = _canonical(result)  # fails here, in the job, if not JSON-able
         return {"ok": True, "result": result, "elapsed_s": time.perf_counter() - t0}
     except BaseException as exc:  # SystemExit / KeyboardInterrupt in a job are its failure
@@ -186,20 +186,24 @@ def _check_jobs(jobs: Iterable[Job]) -> list[tuple[str, dict[str, Any]]]:
         try:
             key, params = job
         except (TypeError, ValueError):
-            raise ValueError(f"job {i} must be a (key, params) pair, got {job!r}") from None
+            raise InvalidValueError(f"job {i} must be a (key, params) pair, got {job!r}") from None
         if not isinstance(key, str) or not KEY_PATTERN.match(key):
-            raise ValueError(
+            raise InvalidValueError(
                 f"job key {key!r} is not a valid file name: use 1-200 letters, digits "
                 "or '._=+-', not starting with '.'"
             )
         if key in seen:
-            raise ValueError(f"duplicate job key {key!r}")
+            raise InvalidValueError(f"duplicate job key {key!r}")
         if not isinstance(params, dict):
-            raise ValueError(f"params of job {key!r} must be a dict, got {type(params).__name__}")
+            raise InvalidValueError(
+                f"params of job {key!r} must be a dict, got {type(params).__name__}"
+            )
         try:
             canon = _canonical(params)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"params of job {key!r} are not JSON-serialisable: {exc}") from None
+            raise InvalidValueError(
+                f"params of job {key!r} are not JSON-serialisable: {exc}"
+            ) from None
         seen.add(key)
         checked.append((key, canon))
     return checked
@@ -209,7 +213,7 @@ def _check_workers(workers: int | None) -> int | None:
     if workers is None:
         return None
     if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ValueError(
+        raise InvalidValueError(
             f"workers must be an integer >= 1 (or None for all cores), got {workers!r}"
         )
     return int(workers)
@@ -408,9 +412,9 @@ def run_sweep(
     """
     workers = _check_workers(workers)
     if address is not None and not ray:
-        raise ValueError(f"address={address!r} needs ray=True")
+        raise InvalidValueError(f"address={address!r} needs ray=True")
     if not callable(fn):
-        raise TypeError(f"fn must be callable, got {type(fn).__name__}")
+        raise InvalidTypeError(f"fn must be callable, got {type(fn).__name__}")
     checked = _check_jobs(jobs)
     out_dir = Path(out_dir)
     (out_dir / "results").mkdir(parents=True, exist_ok=True)

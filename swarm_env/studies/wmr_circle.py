@@ -23,7 +23,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from swarm_env.allocation.pinv import residual
-from swarm_env.errors import EnvelopeWarning
+from swarm_env.errors import EnvelopeWarning, SimulationError
 from swarm_env.output.recording import Recorder, RunResult, swarm_metrics, write_json
 from swarm_env.scenarios.wmr_circle import WmrConfig, build_two_loop
 from swarm_env.validation import choice, integer
@@ -246,7 +246,7 @@ def run_wmr_circle(
     if out_dir is not None:
         _write_outputs(result, rec, config, out_dir, video_path)
     if error is not None:
-        raise RuntimeError(f"wmr-circle run failed after {len(rec)} ticks: {error}")
+        raise SimulationError(f"wmr-circle run failed after {len(rec)} ticks: {error}")
     return result
 
 

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env.core.model import SwarmModel
-from swarm_env.errors import InvalidValueError
+from swarm_env.errors import InvalidValueError, MissingFileError
 from swarm_env.studies.envelope.config import EnvelopeConfig, TrackingConfig
 from swarm_env.studies.envelope.fit import predict
 from swarm_env.studies.envelope.mill import (
@@ -52,7 +52,7 @@ def load_study(study: str | Path | dict[str, Any] | None) -> dict[str, Any] | No
         return study
     path = Path(study)
     if not path.is_file():
-        raise FileNotFoundError(f"fit file {path} does not exist")
+        raise MissingFileError(f"fit file {path} does not exist")
     return json.loads(path.read_text())
 
 

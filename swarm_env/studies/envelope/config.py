@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env.core.params import ControllerGains, SwarmParams
-from swarm_env.errors import InvalidValueError
+from swarm_env.errors import InvalidTypeError, InvalidValueError
 from swarm_env.validation import choice, integer, number, positive_float, positive_int, value_range
 
 __all__ = [
@@ -182,10 +182,12 @@ class EnvelopeConfig:
             )
         params = self.params if self.params is not None else SwarmParams()
         if not isinstance(params, SwarmParams):
-            raise TypeError(f"params must be a SwarmParams, got {type(params).__name__}")
+            raise InvalidTypeError(f"params must be a SwarmParams, got {type(params).__name__}")
         setf(self, "params", params.with_members(self.num_members))
         if not isinstance(self.gains, ControllerGains):
-            raise TypeError(f"gains must be a ControllerGains, got {type(self.gains).__name__}")
+            raise InvalidTypeError(
+                f"gains must be a ControllerGains, got {type(self.gains).__name__}"
+            )
 
     @property
     def steps(self) -> int:

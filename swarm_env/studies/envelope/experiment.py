@@ -31,6 +31,7 @@ import numpy as np
 
 from swarm_env.core.model import SwarmModel
 from swarm_env.core.references import Reference
+from swarm_env.errors import SimulationError
 from swarm_env.studies.envelope.config import EnvelopeConfig, TrackingConfig
 from swarm_env.studies.envelope.mill import (
     initial_condition,
@@ -105,7 +106,7 @@ class _Measurement:
         self.trial_s += run.sim_s
         self.qp_steps += run.steps
         if not run.feasible:  # pragma: no cover - trials are deterministic
-            raise RuntimeError(f"the loop at the threshold {thr} N did not repeat as feasible")
+            raise SimulationError(f"the loop at the threshold {thr} N did not repeat as feasible")
         lp = WindowLP(run)
         samples = lp.samples(cfg.lp_stride)
         exact, arg = lp.maximum()

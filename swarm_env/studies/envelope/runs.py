@@ -23,7 +23,7 @@ from swarm_env.core.model import SwarmModel
 from swarm_env.core.references import Reference
 from swarm_env.core.simulation import SwarmSimulation
 from swarm_env.core.sliding import SlidingController
-from swarm_env.errors import CoincidentMembersError, InvalidValueError
+from swarm_env.errors import CoincidentMembersError, InvalidValueError, SimulationError
 from swarm_env.studies.envelope.config import EnvelopeConfig
 
 __all__ = ["Snapshot", "Transient", "WindowRun", "WindowLP", "pinv_transient", "qp_window"]
@@ -165,7 +165,7 @@ def pinv_transient(
         rec = sim.step()
         out, ref = rec.evaluation.outputs, reference.sample(rec.t)
         if _diverged(out.temperature, ref.temperature):
-            raise RuntimeError(
+            raise SimulationError(
                 f"closed loop diverged at t={rec.t:.3f} s (T={out.temperature:.3g} for "
                 f"T_des={ref.temperature:.3g}); reduce dt (now {config.dt} s)"
             )
