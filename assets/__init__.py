@@ -11,6 +11,8 @@ import contextlib
 from importlib import resources
 from pathlib import Path
 
+from swarm_env.errors import InvalidValueError, MissingFileError
+
 __all__ = ["asset_path", "available_assets"]
 
 # Resources inside a zip archive are extracted to a temporary file on first use; the stack
@@ -50,18 +52,18 @@ def asset_path(name: str) -> Path:
 
     Raises
     ------
-    ValueError
-        If ``name`` is empty or contains a path separator.
-    FileNotFoundError
+    InvalidValueError
+        If ``name`` is empty or contains a path separator (a ``ValueError``).
+    MissingFileError
         If no asset of that name exists; the message lists the available assets.
     """
     if not isinstance(name, str) or not name or "/" in name or "\\" in name or name in {".", ".."}:
-        raise ValueError(
+        raise InvalidValueError(
             f"asset name must be a plain file name such as 'diffdrive.urdf', got {name!r}"
         )
     resource = resources.files(__name__) / name
     if not resource.is_file():
-        raise FileNotFoundError(
+        raise MissingFileError(
             f"no asset named {name!r} in swarm_env.assets; available: {available_assets()}"
         )
     if isinstance(resource, Path):

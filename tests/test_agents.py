@@ -118,7 +118,7 @@ def test_packaged_configs_load_for_every_algo_env_and_mode():
         ("n_step: 64", "unknown key(s) ['n_step']"),
         ("n_steps: abc", "n_steps must be an integer >= 2, got 'abc'"),
         ("learning_rate: 3e-4", "PyYAML reads 3e-4 as a string"),
-        ("gamma: 1.5", "gamma must be a real number in (0.0, 1.0]"),
+        ("gamma: 1.5", "gamma must be in (0, 1], got 1.5"),
         ("use_sde: 1", "use_sde must be true or false"),
         ("policy_kwargs: {net_arch: 64}", "net_arch must be a non-empty list"),
         ("policy_kwargs: {activation: relu}", "unknown key(s) ['activation']"),

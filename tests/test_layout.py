@@ -6,11 +6,14 @@
 * PyBullet is imported by ``swarm_env/robots/world.py`` alone.
 * Every layer checks its arguments through :mod:`swarm_env.validation`.
 * Error classes live in :mod:`swarm_env.errors`; no code matches an error's message text.
+* No code raises a built-in exception class on purpose: every deliberate error is a
+  :class:`~swarm_env.errors.SwarmEnvError` (which keeps its built-in base).
 """
 
 from __future__ import annotations
 
 import ast
+import builtins
 from collections import defaultdict
 from pathlib import Path
 
@@ -227,7 +230,8 @@ def test_error_classes_are_builtin_catchable():
         cls = getattr(errors, cls_name)
         if cls is errors.SwarmEnvError:
             continue
-        assert issubclass(cls, (ValueError, TypeError, RuntimeError, Warning)), cls_name
+        builtin = (ValueError, TypeError, RuntimeError, FileNotFoundError, AttributeError, Warning)
+        assert issubclass(cls, builtin), cls_name
 
 
 def _matches_message(handler: ast.ExceptHandler) -> list[int]:
@@ -280,3 +284,94 @@ def test_no_code_matches_error_messages():
             if isinstance(node, ast.ExceptHandler) and node.name is not None:
                 offenders += [f"{name}:{line}" for line in _matches_message(node)]
     assert not offenders, offenders
+
+
+#: Every built-in exception class (``ValueError``, ``KeyError``, ``OSError``, ...).
+BUILTIN_ERRORS = frozenset(
+    name
+    for name, value in vars(builtins).items()
+    if isinstance(value, type) and issubclass(value, BaseException)
+)
+
+
+def _protocol_raise(name: str, raise_node: ast.Raise, func: ast.AST | None) -> bool:
+    """Whether a built-in ``name`` raised here is one Python's own protocols ask for.
+
+    * ``NotImplementedError`` as the whole body of a method (after its docstring): the
+      stub of an abstract hook that a subclass overrides; it is never a user's error.
+    * ``AttributeError`` in a ``__getattr__`` (a module's lazy exports, PEP 562):
+      ``hasattr`` and ``getattr(obj, name, default)`` rely on it for every unknown name.
+
+    A bare ``raise`` and ``raise exc`` of a caught object re-raise what something else
+    raised, so they are not looked at here at all.
+    """
+    if not isinstance(func, (ast.FunctionDef, ast.AsyncFunctionDef)):
+        return False
+    if name == "NotImplementedError":
+        body = func.body
+        if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+            body = body[1:]  # the docstring
+        return body == [raise_node]
+    return name == "AttributeError" and func.name == "__getattr__"
+
+
+def _builtin_raises(source: str) -> list[tuple[int, str]]:
+    """``(line, class)`` of every raise of a built-in exception class outside a protocol."""
+    found: list[tuple[int, str]] = []
+
+    def visit(node: ast.AST, func: ast.AST | None) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.Raise) and child.exc is not None:
+                target = child.exc.func if isinstance(child.exc, ast.Call) else child.exc
+                name = ast.unparse(target).removeprefix("builtins.")
+                if name in BUILTIN_ERRORS and not _protocol_raise(name, child, func):
+                    found.append((child.lineno, name))
+            inner = child if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)) else func
+            visit(child, inner)
+
+    visit(ast.parse(source), None)
+    return found
+
+
+def _builtin_raise_offenders(sources: dict[str, str]) -> list[str]:
+    return [
+        f"{name}:{line} raises {cls}"
+        for name, source in sources.items()
+        for line, cls in _builtin_raises(source)
+    ]
+
+
+def test_deliberate_errors_are_swarm_env_errors():
+    # A caller catches SwarmEnvError (or a class of swarm_env.errors) for every error the
+    # package raises on purpose; each class keeps the built-in base the old code raised.
+    sources = {name: path.read_text() for name, path in MODULES.items()}
+    offenders = _builtin_raise_offenders(sources)
+    assert not offenders, "use a class of swarm_env.errors:\n" + "\n".join(offenders)
+
+
+def test_builtin_raise_rule_catches_a_violation():
+    sources = {name: path.read_text() for name, path in MODULES.items()}
+    planted = "\n\ndef _planted(x):\n    raise ValueError(f'bad {x}')\n"
+    sources["swarm_env.core.model"] += planted
+    assert any(o.startswith("swarm_env.core.model:") for o in _builtin_raise_offenders(sources))
+    caught = [
+        "def f(x):\n    raise ValueError(f'bad {x}')",
+        "def f():\n    raise RuntimeError",
+        "import builtins\ndef f():\n    raise builtins.TypeError('x')",
+        "raise KeyError('k')",
+        "def f():\n    if g():\n        raise FileNotFoundError('p')",
+        "def f():\n    x = g()\n    raise NotImplementedError(x)",  # not an abstract stub
+        "def attr(name):\n    raise AttributeError(name)",  # not a __getattr__
+        "def __getattr__(name):\n    def inner():\n        raise IndexError(name)",
+    ]
+    for src in caught:
+        assert _builtin_raises(src), src
+    allowed = [
+        "def f():\n    try:\n        g()\n    except OSError:\n        raise",
+        "def f(exc):\n    raise exc from None",
+        "class A:\n    def hook(self):\n        'Overridden.'\n        raise NotImplementedError",
+        "def __getattr__(name):\n    raise AttributeError(name)",
+        "from swarm_env.errors import SolverError\ndef f():\n    raise SolverError('x')",
+    ]
+    for src in allowed:
+        assert not _builtin_raises(src), src

@@ -1,4 +1,5 @@
-"""Layering and packaging: the numpy layers import no PyBullet; the wheel carries its assets."""
+"""Layering and packaging: the numpy layers import no PyBullet; the wheel carries its assets,
+configurations and shipped models, and runs every command from outside the checkout."""
 
 import os
 import subprocess
@@ -42,8 +43,16 @@ import gymnasium, numpy as np
 import swarm_env
 from swarm_env.assets import asset_path
 from swarm_env.rl.config import config_path
+from swarm_env.rl.policies import shipped_model_path, shipped_models
 here = pathlib.Path(sys.argv[1]).resolve()
-for path in (pathlib.Path(swarm_env.__file__), asset_path("diffdrive.urdf"), config_path("ppo")):
+models = ["ppo-pointmass-residual", "ppo-pointmass-virtual"]
+assert shipped_models() == models, shipped_models()
+for path in (
+    pathlib.Path(swarm_env.__file__),
+    asset_path("diffdrive.urdf"),
+    config_path("ppo"),
+    *(shipped_model_path(name) for name in models),
+):
     assert here in path.resolve().parents, (path, here)
     assert path.is_file(), path
 for env_id in ("EnergeticSwarm-v0", "EnergeticSwarmPointMass-v0"):
@@ -69,6 +78,13 @@ with contextlib.redirect_stdout(io.StringIO()):
     out = str(here.parent / "reg")
     assert main(["run", "regulation", "--duration", "1", "--out", out, "--quiet"]) == 0
     assert (here.parent / "reg" / "metrics.json").is_file()
+    # the shipped models by name, found in the installed package
+    out = here.parent / "cmp"
+    policies = "expert," + ",".join(models)
+    argv = ["compare", "--env", "EnergeticSwarmPointMass-v0", "--policies", policies]
+    argv += ["--episodes", "1", "--steps", "5", "--no-transfer", "--quiet", "--out", str(out)]
+    assert main(argv) == 0
+    assert (out / "comparison.csv").read_text().count("ppo-pointmass-") == 2
 print("ok")
 """
 
@@ -103,17 +119,36 @@ def _install_and_smoke(wheel: Path, tmp_path: Path) -> None:
     assert out.stdout.strip().endswith("ok")
 
 
-def test_every_subpackage_is_in_the_wheel_list():
-    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+def _setup_packages() -> list[str]:
+    """The ``packages`` setup.py gives setuptools (setup() itself is not run)."""
+    import setuptools
 
-    listed = set(
-        tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
-    )
-    found = {
-        ".".join(p.parent.relative_to(ROOT).parts)
-        for p in (ROOT / "swarm_env").rglob("__init__.py")
+    captured: dict = {}
+    code = compile((ROOT / "setup.py").read_text(), "setup.py", "exec")
+    real, setuptools.setup = setuptools.setup, lambda **kw: captured.update(kw)
+    cwd = os.getcwd()
+    try:
+        os.chdir(ROOT)  # find_packages looks in the working directory
+        exec(code, {"__name__": "__main__"})
+    finally:
+        os.chdir(cwd)
+        setuptools.setup = real
+    return captured["packages"]
+
+
+def test_every_folder_of_code_is_a_found_package():
+    # find_packages skips a folder without __init__.py: every folder holding code must be
+    # found, and the mapped data folders are listed too
+    packages = set(_setup_packages())
+    folders = {
+        ".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "swarm_env").rglob("*.py")
     }
-    assert found <= listed, f"missing from pyproject.toml's packages: {sorted(found - listed)}"
+    assert folders <= packages, f"not packaged: {sorted(folders - packages)}"
+    assert {"swarm_env.assets", "swarm_env.agents"} <= packages
+
+
+#: The trained models, shipped as package data of swarm_env.agents (agents/models/).
+SHIPPED = {f"swarm_env/agents/models/ppo-pointmass-{mode}.zip" for mode in ("virtual", "residual")}
 
 
 def _wheel_names(wheel: Path) -> set[str]:
@@ -130,6 +165,9 @@ def test_wheel_installed_elsewhere_finds_its_data_and_steps_both_envs(tmp_path):
     (wheel,) = tmp_path.glob("swarm_env-*.whl")
     names = _wheel_names(wheel)
     assert {"swarm_env/assets/diffdrive.urdf", "swarm_env/agents/ppo.yml"} <= names
+    assert SHIPPED <= names
+    modules = {p.relative_to(ROOT).as_posix() for p in (ROOT / "swarm_env").rglob("*.py")}
+    assert modules <= names, sorted(modules - names)
     assert not any(n.startswith(("tests/", "benchmarks/", "assets/", "agents/")) for n in names)
     with zipfile.ZipFile(wheel) as zf:
         entry = next(n for n in names if n.endswith("entry_points.txt"))
@@ -152,6 +190,7 @@ def test_sdist_builds_a_wheel_with_the_same_files(tmp_path):
     (wheel,) = wheel_dir.glob("swarm_env-*.whl")
     names = _wheel_names(wheel)
     assert {"swarm_env/assets/diffdrive.urdf", "swarm_env/agents/ppo.yml"} <= names
+    assert SHIPPED <= names
     _install_and_smoke(wheel, tmp_path)
 
 

@@ -10,7 +10,7 @@
     energetic-swarm sbs-video --env ID --policy PATH.zip --seed S --out FILE.mp4 \\
         [--steps K] [--fps F]
 
-The work is in :mod:`swarm_env.agents` (train, evaluate, grid, sbs); this module
+The work is in :mod:`swarm_env.rl` (train, evaluate, grid, sbs); this module
 parses and prints. stable-baselines3 and torch are imported inside the commands only.
 Every argument is checked before any env runs or any network is built; errors are
 ``ValueError`` / ``FileNotFoundError`` subclasses, which ``energetic-swarm`` reports
@@ -206,7 +206,10 @@ def register(subparsers: Any) -> None:
     cp.add_argument(
         "--policies",
         required=True,
-        help="comma-separated: expert, zero, random, PATH.zip; NAME@MODE picks the action mode",
+        help=(
+            "comma-separated: expert, zero, random, a shipped model (ppo-pointmass-virtual, "
+            "ppo-pointmass-residual) or PATH.zip; NAME@MODE picks the action mode"
+        ),
     )
     cp.add_argument("--episodes", type=_positive_int, default=10)
     cp.add_argument("--seed", type=_nonneg_int, default=0, help="episode k resets with seed + k")
@@ -235,7 +238,9 @@ def register(subparsers: Any) -> None:
 
     sv = subparsers.add_parser("sbs-video", help="expert and agent side by side, same start")
     sv.add_argument("--env", required=True, help=_ENV_HELP)
-    sv.add_argument("--policy", required=True, help="PATH.zip (or zero, random, ...)")
+    sv.add_argument(
+        "--policy", required=True, help="PATH.zip, a shipped model name (or zero, random, ...)"
+    )
     sv.add_argument("--expert", default="expert", help="left panel policy (default expert)")
     sv.add_argument("--seed", type=_nonneg_int, default=0)
     sv.add_argument("--out", required=True, help="FILE.mp4 or FILE.gif")

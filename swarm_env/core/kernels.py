@@ -71,5 +71,5 @@ def pair_interaction(x: np.ndarray, repulsion: float, attraction: float):
         ``A`` and ``B`` of (3)-(4).
     """
     if _compiled is None:  # pragma: no cover - guarded by available()
-        raise CallOrderError("numba is not installed")
+        raise CallOrderError("numba is not installed: call pair_interaction only if available()")
     return _compiled(np.ascontiguousarray(x, dtype=float), float(repulsion), float(attraction))

@@ -117,7 +117,10 @@ class ExpertPolicy:
             spec = _find_spec(env)
             self.env = env
         if spec.action_mode not in ACTION_MODES:
-            raise InvalidTypeError(f"unknown action mode {spec.action_mode!r}")
+            raise InvalidTypeError(
+                f"expert_spec.action_mode must be one of {list(ACTION_MODES)}, "
+                f"got {spec.action_mode!r}"
+            )
         self.spec = spec
         self.layout = spec.layout
         self.num_actions = spec.layout.dim + 2

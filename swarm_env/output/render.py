@@ -455,7 +455,9 @@ def _color(value: Color, what: str) -> tuple[int, ...]:
         try:
             return tuple(ImageColor.getrgb(value))
         except ValueError:
-            raise InvalidValueError(f"{what}: unknown colour {value!r}") from None
+            raise InvalidValueError(
+                f"{what}: unknown colour {value!r}; allowed: a PIL colour name or '#rrggbb'"
+            ) from None
     try:
         rgb = tuple(int(c) for c in value)
     except (TypeError, ValueError):

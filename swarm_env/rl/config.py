@@ -32,7 +32,8 @@ from typing import Any
 
 import yaml
 
-from swarm_env.errors import ConfigError
+from swarm_env.errors import ConfigError, InvalidValueError
+from swarm_env.validation import choice, integer, number
 
 __all__ = [
     "ALGOS",
@@ -63,22 +64,25 @@ ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "Leak
 Check = Callable[[str, Any], Any]
 
 
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
+def _shared(check: Callable[..., Any], name: str, value: Any, *args: Any, hint: str = "") -> Any:
+    """``check(name, value, *args)`` of :mod:`swarm_env.validation`, failing as a
+    :class:`ConfigError` (with ``hint`` appended) so a file's errors have one class."""
+    try:
+        return check(name, value, *args)
+    except InvalidValueError as exc:
+        raise ConfigError(f"{exc}{hint}") from None
 
 
 def _integer(minimum: int) -> Check:
     def check(name: str, value: Any) -> int:
-        # YAML reads 1.0e5 as a float: accept integral floats
-        if _is_number(value) and math.isfinite(value) and float(value).is_integer():
-            if int(value) >= minimum:
-                return int(value)
+        if isinstance(value, float) and value.is_integer():  # YAML reads 1.0e5 as a float
+            value = int(value)
         hint = (
             " (PyYAML reads 1e5 as a string: write 100000 or 1.0e5)"
             if isinstance(value, str)
             else ""
         )
-        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}{hint}")
+        return _shared(integer, name, value, minimum, hint=hint)
 
     check.__doc__ = f"integer >= {minimum}"
     return check
@@ -86,16 +90,12 @@ def _integer(minimum: int) -> Check:
 
 def _real(low: float, high: float = math.inf, *, low_open: bool = False) -> Check:
     def check(name: str, value: Any) -> float:
-        if _is_number(value) and math.isfinite(value):
-            val = float(value)
-            if (val > low if low_open else val >= low) and val <= high:
-                return val
-        bracket = "(" if low_open else "["
-        top = "inf)" if math.isinf(high) else f"{high}]"
-        hint = " (PyYAML reads 3e-4 as a string: write 3.0e-4)" if isinstance(value, str) else ""
-        raise ConfigError(
-            f"{name} must be a real number in {bracket}{low}, {top}, got {value!r}{hint}"
-        )
+        if isinstance(value, str):  # a YAML string is no number, even one float() reads
+            raise ConfigError(
+                f"{name} must be a number, got {value!r} (PyYAML reads 3e-4 as a string: "
+                "write 3.0e-4)"
+            )
+        return _shared(lambda n, v: number(n, v, low, high, lo_open=low_open), name, value)
 
     return check
 
@@ -115,9 +115,7 @@ def _boolean(name: str, value: Any) -> bool:
 
 def _one_of(*allowed: str) -> Check:
     def check(name: str, value: Any) -> str:
-        if value not in allowed:
-            raise ConfigError(f"{name} must be one of {list(allowed)}, got {value!r}")
-        return value
+        return _shared(choice, name, value, allowed)
 
     return check
 
@@ -157,9 +155,10 @@ def _ent_coef(name: str, value: Any) -> float | str:
 def _target_entropy(name: str, value: Any) -> float | str:
     if value == "auto":
         return value
-    if _is_number(value) and math.isfinite(value):
-        return float(value)
-    raise ConfigError(f"{name} must be a real number or 'auto', got {value!r}")
+    try:
+        return _real(-math.inf)(name, value)
+    except ConfigError:
+        raise ConfigError(f"{name} must be a finite number or 'auto', got {value!r}") from None
 
 
 def _layers(name: str, value: Any) -> list[int]:

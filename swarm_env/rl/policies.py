@@ -17,6 +17,10 @@ A policy is named on the command line as ``NAME[@MODE]``:
     A model saved by ``train`` (its action mode, algorithm and training env are read
     from the ``swarm_env_meta`` stored in the zip; ``@MODE`` must agree). Its rows in
     the tables are labelled with the path as given.
+``ppo-pointmass-virtual``, ``ppo-pointmass-residual``
+    A trained model shipped with the package (:func:`shipped_models`): the zip of that
+    name in ``agents/models/`` of a checkout, package data ``swarm_env.agents`` of an
+    installed wheel (:func:`shipped_model_path`), run as its ``PATH.zip`` would be.
 
 ``zero`` and ``random`` use ``default_mode`` (``--action-mode``, default virtual).
 """
@@ -28,6 +32,7 @@ import pickle
 import re
 import zipfile
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -38,6 +43,7 @@ from swarm_env.envs.expert import ExpertPolicy
 from swarm_env.envs.spec import ACTION_MODES
 from swarm_env.errors import InvalidValueError, MissingFileError
 from swarm_env.rl.envs import check_compatible
+from swarm_env.validation import choice
 
 __all__ = [
     "BUILTIN_POLICIES",
@@ -47,6 +53,8 @@ __all__ = [
     "make_agent",
     "parse_policies",
     "read_model_meta",
+    "shipped_model_path",
+    "shipped_models",
     "stats_path_for",
 ]
 
@@ -63,7 +71,7 @@ class PolicySpec:
     Attributes
     ----------
     label : str
-        Row name in the tables (a model's path as given).
+        Row name in the tables (a model's path or shipped name, as given).
     kind : {"expert", "zero", "random", "model"}
     action_mode : {"virtual", "residual"}
         The env's action mode for this policy.
@@ -80,14 +88,41 @@ class PolicySpec:
     meta: dict[str, Any] | None = None
 
 
+def _shipped_folder() -> Any:
+    return resources.files("swarm_env.agents") / "models"
+
+
+def shipped_models() -> list[str]:
+    """Names of the trained models shipped with the package (package data
+    ``swarm_env.agents``, i.e. ``agents/models/*.zip`` of a checkout), sorted."""
+    folder = _shipped_folder()
+    if not folder.is_dir():
+        return []
+    return sorted(e.name[: -len(".zip")] for e in folder.iterdir() if e.name.endswith(".zip"))
+
+
+def shipped_model_path(name: str) -> Path:
+    """Path of the shipped model ``name`` (e.g. ``"ppo-pointmass-virtual"``).
+
+    Works from a checkout and from an installed wheel alike (:mod:`importlib.resources`).
+
+    Raises
+    ------
+    InvalidValueError
+        If no model of that name is shipped; the message lists the shipped ones.
+    """
+    choice("shipped model", name, shipped_models())
+    return Path(str(_shipped_folder() / f"{name}.zip"))
+
+
 def read_model_meta(path: str | Path) -> dict[str, Any]:
     """The ``swarm_env_meta`` of a model zip saved by ``train`` (no SB3 import).
 
     Raises
     ------
-    FileNotFoundError
-        No such file.
-    ValueError
+    MissingFileError
+        No such file (a ``FileNotFoundError``).
+    InvalidValueError
         Not an SB3 zip, or saved without the metadata (not by ``train``).
     """
     path = Path(path)
@@ -155,11 +190,11 @@ def parse_policies(policies: str | list[str], default_mode: str | None = None) -
 
     Raises
     ------
-    ValueError
+    InvalidValueError
         Empty list, unknown name, unknown mode, duplicate policy, a model whose
-        stored action mode differs from the one asked for.
-    FileNotFoundError
-        A model path that does not exist.
+        stored action mode differs from the one asked for (a ``ValueError``).
+    MissingFileError
+        A model path that does not exist (a ``FileNotFoundError``).
     """
     items = policies.split(",") if isinstance(policies, str) else list(policies)
     items = [p.strip() for p in items if p.strip()]
@@ -186,12 +221,13 @@ def parse_policies(policies: str | list[str], default_mode: str | None = None) -
             label = name if mode == _builtin_default(name, default_mode) else f"{name}@{mode}"
             specs.append(PolicySpec(label, name, mode))
             continue
-        if not name.endswith(".zip"):
+        shipped = shipped_models()
+        if not name.endswith(".zip") and name not in shipped:
             raise InvalidValueError(
-                f"unknown policy {name!r}; allowed: {list(BUILTIN_POLICIES)} or a model "
-                "PATH.zip saved by `energetic-swarm train`"
+                f"unknown policy {name!r}; allowed: {list(BUILTIN_POLICIES)}, a shipped model "
+                f"{shipped} or a model PATH.zip saved by `energetic-swarm train`"
             )
-        path = Path(name)
+        path = shipped_model_path(name) if name in shipped else Path(name)
         meta = read_model_meta(path)  # FileNotFoundError for a missing path
         stored = meta["action_mode"]
         asked = mode or default_mode
@@ -200,7 +236,7 @@ def parse_policies(policies: str | list[str], default_mode: str | None = None) -
                 f"model {path} was trained with action_mode={stored!r} but action_mode="
                 f"{asked!r} was asked for; its env must use action_mode={stored!r}"
             )
-        specs.append(PolicySpec(name, "model", stored, path, meta))  # labelled by its file
+        specs.append(PolicySpec(name, "model", stored, path, meta))  # labelled as given
     labels = [s.label for s in specs]
     if len(set(labels)) != len(labels):
         dup = sorted({x for x in labels if labels.count(x) > 1})

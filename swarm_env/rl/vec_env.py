@@ -66,7 +66,17 @@ class BatchedVecEnv(VecEnv):
             float(shaping.pop("max_potential_error", math.inf)),
         )
         if shaping:
-            raise UnknownOptionError(f"unknown training_wrapper key(s) {sorted(shaping)}")
+            valid = [
+                "alive_bonus",
+                "limit_penalty",
+                "max_center_error",
+                "max_potential_error",
+                "max_temperature_error",
+                "reward_scale",
+            ]
+            raise UnknownOptionError(
+                f"unknown training_wrapper key(s) {sorted(shaping)}; valid keys are {valid}"
+            )
         task = self.venv.task
         self._targets = (task.temperature_target, task.potential_target)
         self._actions: np.ndarray | None = None
@@ -138,13 +148,17 @@ class BatchedVecEnv(VecEnv):
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
         raise UnsupportedAttributeError(
-            "BatchedVecEnv sub-envs share one batched env: attributes are fixed"
+            f"BatchedVecEnv sub-envs share one batched env: attribute {attr_name!r} is fixed; "
+            "set it on the batched env (BatchedVecEnv.venv) before training"
         )
 
     def env_method(
         self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any
     ) -> list[Any]:
-        raise UnsupportedAttributeError(f"BatchedVecEnv has no per-sub-env method {method_name!r}")
+        raise UnsupportedAttributeError(
+            f"BatchedVecEnv has no per-sub-env method {method_name!r}: its sub-envs share one "
+            "batched env; call methods on BatchedVecEnv.venv"
+        )
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
         return [False for _ in self._indices(indices)]
