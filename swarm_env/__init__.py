@@ -1,7 +1,10 @@
 """Energetic swarm control (sliding modes + control allocation) as a robot simulator.
 
-The numpy layers (``allocation``, ``core``, ``output``) import no PyBullet;
-``robots.world`` is the only module that talks to the physics engine.
+The layers are subpackages that import downwards only: ``allocation`` and ``core`` are
+numpy and scipy alone, ``output`` draws with PIL and matplotlib, ``robots.world`` is the
+only module that talks to the physics engine (PyBullet), and ``scenarios``, ``envs``,
+``studies``, ``rl`` and ``cli`` build on them. Importing this package registers the
+Gymnasium environments and loads no physics engine.
 """
 
 from swarm_env import envs as _envs  # noqa: F401  (registers the Gymnasium environments)

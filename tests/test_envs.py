@@ -713,7 +713,10 @@ def test_point_mass_safety_option_keeps_members_apart_and_is_counted():
 
 
 def test_the_registered_episode_length_is_the_specs():
-    from swarm_env.envs import MAX_EPISODE_STEPS as registered
-    from swarm_env.envs.spec import EPISODE_SECONDS, MAX_EPISODE_STEPS
+    from swarm_env import envs
+    from swarm_env.envs.spec import CONTROL_HZ, EPISODE_SECONDS, MAX_EPISODE_STEPS
 
-    assert registered == MAX_EPISODE_STEPS == int(EPISODE_SECONDS * 60)
+    assert MAX_EPISODE_STEPS == int(EPISODE_SECONDS * CONTROL_HZ) == 1800
+    assert envs.MAX_EPISODE_STEPS is MAX_EPISODE_STEPS  # one definition, re-exported
+    for env_id in (envs.ROBOT_ENV_ID, envs.POINT_MASS_ENV_ID):
+        assert gymnasium.spec(env_id).max_episode_steps == MAX_EPISODE_STEPS

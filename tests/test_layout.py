@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ast
 import builtins
+import re
 from collections import defaultdict
 from pathlib import Path
 
@@ -375,3 +376,62 @@ def test_builtin_raise_rule_catches_a_violation():
     ]
     for src in allowed:
         assert not _builtin_raises(src), src
+
+
+def _readme_tree() -> str:
+    """The package tree of the README (the code block after ``### The tree``)."""
+    text = (ROOT / "README.md").read_text()
+    start = text.index("```\n", text.index("### The tree")) + 4
+    return text[start : text.index("```", start)]
+
+
+def _missing_from_tree(tree: str, modules: list[str]) -> list[str]:
+    """The modules (paths inside ``swarm_env/``) that ``tree`` does not name.
+
+    A module of the package's root is named by its file name (``errors.py``); one of a
+    subpackage by its bare name anywhere in that subpackage's lines (from ``  core/`` to
+    the next folder at that depth); one of a nested package after ``envelope/`` there.
+    """
+    blocks: dict[str, str] = {}
+    current = None
+    for line in tree.splitlines():
+        head = line[2:].split(" ", 1)[0] if line.startswith("  ") and line[2] != " " else ""
+        if head.endswith("/"):
+            current = head[:-1]
+            blocks[current] = ""
+        elif not line.startswith(" "):
+            current = None  # a top-level line (assets/, swarm_env/, ...)
+        if current is not None:
+            blocks[current] += line + "\n"
+    missing = []
+    for module in modules:
+        *folders, file = module.split("/")
+        stem = file.removesuffix(".py")
+        if not folders:
+            named = f"  {file}" in tree
+        else:
+            text = blocks.get(folders[0], "")
+            for inner in folders[1:]:
+                text = text[text.index(f"{inner}/") :] if f"{inner}/" in text else ""
+            named = stem == "__init__" or re.search(rf"\b{re.escape(stem)}\b", text) is not None
+        if not named:
+            missing.append(module)
+    return missing
+
+
+def _package_modules() -> list[str]:
+    return sorted(p.relative_to(PACKAGE).as_posix() for p in PACKAGE.rglob("*.py"))
+
+
+def test_readme_tree_names_every_module():
+    missing = _missing_from_tree(_readme_tree(), _package_modules())
+    assert not missing, f"modules missing from the README's tree: {missing}"
+
+
+def test_readme_tree_rule_catches_a_missing_module():
+    tree = _readme_tree()
+    modules = _package_modules()
+    planted = ["core/planted_module.py", "studies/envelope/planted.py", "planted.py"]
+    assert _missing_from_tree(tree, modules + planted) == planted
+    # a module named under another folder does not count for its own
+    assert _missing_from_tree(tree.replace("kernels (", "(", 1), modules) == ["core/kernels.py"]

@@ -9,7 +9,8 @@
                                 :class:`~swarm_env.envs.vector.PointMassVectorEnv`
 =============================== ===============================================
 
-Both are registered (string entry points, ``max_episode_steps=1800`` = 30 s) when
+Both are registered (string entry points, ``max_episode_steps`` =
+:data:`~swarm_env.envs.spec.MAX_EPISODE_STEPS`, 1800 steps = 30 s at 60 Hz) when
 ``swarm_env`` is imported, so ``gymnasium.make("swarm_env:EnergeticSwarm-v0")`` works
 without importing ``swarm_env`` first. Importing this package loads no physics engine;
 the classes are imported lazily on attribute access.
@@ -21,7 +22,10 @@ from typing import Any
 
 import gymnasium
 
+from swarm_env.envs.spec import MAX_EPISODE_STEPS
+
 __all__ = [
+    "MAX_EPISODE_STEPS",
     "ROBOT_ENV_ID",
     "POINT_MASS_ENV_ID",
     "EnergeticSwarmEnv",
@@ -32,9 +36,6 @@ __all__ = [
 
 ROBOT_ENV_ID = "EnergeticSwarm-v0"
 POINT_MASS_ENV_ID = "EnergeticSwarmPointMass-v0"
-#: 30 s at 60 Hz, as ``spec.MAX_EPISODE_STEPS`` (repeated so that registering imports
-#: nothing heavy; tests/test_envs.py checks that the two agree).
-MAX_EPISODE_STEPS = 1800
 #: Batched envs registered as the ids' ``vector_entry_point`` (``gymnasium.make_vec``).
 _VECTOR_ENTRY_POINTS = {
     POINT_MASS_ENV_ID: "swarm_env.envs.vector:PointMassVectorEnv",
