@@ -91,3 +91,22 @@ def test_compare_command_from_a_checkout(tmp_path, monkeypatch):
     ]
     for row in rows:
         assert float(row["center_rmse"]) > 0.0 and float(row["effort"]) > 0.0
+
+
+def test_shipped_models_are_found_by_name():
+    """Outside a checkout the models are package data: named, not given by path."""
+    from swarm_env.rl.policies import parse_policies, shipped_model_path, shipped_models
+
+    assert shipped_models() == ["ppo-pointmass-residual", "ppo-pointmass-virtual"]
+    for path in (VIRTUAL, RESIDUAL):
+        found = shipped_model_path(path.stem)
+        assert found.name == path.name and found.read_bytes() == path.read_bytes()
+    specs = parse_policies("expert,ppo-pointmass-virtual,ppo-pointmass-residual")
+    assert [(s.label, s.kind, s.action_mode) for s in specs[1:]] == [
+        ("ppo-pointmass-virtual", "model", "virtual"),
+        ("ppo-pointmass-residual", "model", "residual"),
+    ]
+    with pytest.raises(ValueError, match=r"a shipped model \['ppo-pointmass-residual'"):
+        parse_policies("ppo-pointmass")
+    with pytest.raises(ValueError, match="shipped model must be one of"):
+        shipped_model_path("ppo-pointmass")
