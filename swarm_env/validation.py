@@ -144,7 +144,8 @@ def finite_array(
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise InvalidValueError(f"{name} must be a numeric array of shape {shape}") from None
+        what = "a numeric array" if shape is None else f"a numeric array of shape {shape}"
+        raise InvalidValueError(f"{name} must be {what}, got {value!r}") from None
     if shape is not None and (
         array.ndim != len(shape)
         or any(w is not None and g != w for g, w in zip(array.shape, shape, strict=True))
