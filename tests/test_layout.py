@@ -6,11 +6,15 @@
 * PyBullet is imported by ``swarm_env/robots/world.py`` alone.
 * Every layer checks its arguments through :mod:`swarm_env.validation`.
 * Error classes live in :mod:`swarm_env.errors`; no code matches an error's message text.
+* No code raises a built-in exception class on purpose: every deliberate error is a
+  :class:`~swarm_env.errors.SwarmEnvError` (which keeps its built-in base).
 """
 
 from __future__ import annotations
 
 import ast
+import builtins
+import re
 from collections import defaultdict
 from pathlib import Path
 
@@ -227,7 +231,8 @@ def test_error_classes_are_builtin_catchable():
         cls = getattr(errors, cls_name)
         if cls is errors.SwarmEnvError:
             continue
-        assert issubclass(cls, (ValueError, TypeError, RuntimeError, Warning)), cls_name
+        builtin = (ValueError, TypeError, RuntimeError, FileNotFoundError, AttributeError, Warning)
+        assert issubclass(cls, builtin), cls_name
 
 
 def _matches_message(handler: ast.ExceptHandler) -> list[int]:
@@ -280,3 +285,153 @@ def test_no_code_matches_error_messages():
             if isinstance(node, ast.ExceptHandler) and node.name is not None:
                 offenders += [f"{name}:{line}" for line in _matches_message(node)]
     assert not offenders, offenders
+
+
+#: Every built-in exception class (``ValueError``, ``KeyError``, ``OSError``, ...).
+BUILTIN_ERRORS = frozenset(
+    name
+    for name, value in vars(builtins).items()
+    if isinstance(value, type) and issubclass(value, BaseException)
+)
+
+
+def _protocol_raise(name: str, raise_node: ast.Raise, func: ast.AST | None) -> bool:
+    """Whether a built-in ``name`` raised here is one Python's own protocols ask for.
+
+    * ``NotImplementedError`` as the whole body of a method (after its docstring): the
+      stub of an abstract hook that a subclass overrides; it is never a user's error.
+    * ``AttributeError`` in a ``__getattr__`` (a module's lazy exports, PEP 562):
+      ``hasattr`` and ``getattr(obj, name, default)`` rely on it for every unknown name.
+
+    A bare ``raise`` and ``raise exc`` of a caught object re-raise what something else
+    raised, so they are not looked at here at all.
+    """
+    if not isinstance(func, (ast.FunctionDef, ast.AsyncFunctionDef)):
+        return False
+    if name == "NotImplementedError":
+        body = func.body
+        if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+            body = body[1:]  # the docstring
+        return body == [raise_node]
+    return name == "AttributeError" and func.name == "__getattr__"
+
+
+def _builtin_raises(source: str) -> list[tuple[int, str]]:
+    """``(line, class)`` of every raise of a built-in exception class outside a protocol."""
+    found: list[tuple[int, str]] = []
+
+    def visit(node: ast.AST, func: ast.AST | None) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.Raise) and child.exc is not None:
+                target = child.exc.func if isinstance(child.exc, ast.Call) else child.exc
+                name = ast.unparse(target).removeprefix("builtins.")
+                if name in BUILTIN_ERRORS and not _protocol_raise(name, child, func):
+                    found.append((child.lineno, name))
+            inner = child if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)) else func
+            visit(child, inner)
+
+    visit(ast.parse(source), None)
+    return found
+
+
+def _builtin_raise_offenders(sources: dict[str, str]) -> list[str]:
+    return [
+        f"{name}:{line} raises {cls}"
+        for name, source in sources.items()
+        for line, cls in _builtin_raises(source)
+    ]
+
+
+def test_deliberate_errors_are_swarm_env_errors():
+    # A caller catches SwarmEnvError (or a class of swarm_env.errors) for every error the
+    # package raises on purpose; each class keeps the built-in base the old code raised.
+    sources = {name: path.read_text() for name, path in MODULES.items()}
+    offenders = _builtin_raise_offenders(sources)
+    assert not offenders, "use a class of swarm_env.errors:\n" + "\n".join(offenders)
+
+
+def test_builtin_raise_rule_catches_a_violation():
+    sources = {name: path.read_text() for name, path in MODULES.items()}
+    planted = "\n\ndef _planted(x):\n    raise ValueError(f'bad {x}')\n"
+    sources["swarm_env.core.model"] += planted
+    assert any(o.startswith("swarm_env.core.model:") for o in _builtin_raise_offenders(sources))
+    caught = [
+        "def f(x):\n    raise ValueError(f'bad {x}')",
+        "def f():\n    raise RuntimeError",
+        "import builtins\ndef f():\n    raise builtins.TypeError('x')",
+        "raise KeyError('k')",
+        "def f():\n    if g():\n        raise FileNotFoundError('p')",
+        "def f():\n    x = g()\n    raise NotImplementedError(x)",  # not an abstract stub
+        "def attr(name):\n    raise AttributeError(name)",  # not a __getattr__
+        "def __getattr__(name):\n    def inner():\n        raise IndexError(name)",
+    ]
+    for src in caught:
+        assert _builtin_raises(src), src
+    allowed = [
+        "def f():\n    try:\n        g()\n    except OSError:\n        raise",
+        "def f(exc):\n    raise exc from None",
+        "class A:\n    def hook(self):\n        'Overridden.'\n        raise NotImplementedError",
+        "def __getattr__(name):\n    raise AttributeError(name)",
+        "from swarm_env.errors import SolverError\ndef f():\n    raise SolverError('x')",
+    ]
+    for src in allowed:
+        assert not _builtin_raises(src), src
+
+
+def _readme_tree() -> str:
+    """The package tree of the README (the code block after ``### The tree``)."""
+    text = (ROOT / "README.md").read_text()
+    start = text.index("```\n", text.index("### The tree")) + 4
+    return text[start : text.index("```", start)]
+
+
+def _missing_from_tree(tree: str, modules: list[str]) -> list[str]:
+    """The modules (paths inside ``swarm_env/``) that ``tree`` does not name.
+
+    A module of the package's root is named by its file name (``errors.py``); one of a
+    subpackage by its bare name anywhere in that subpackage's lines (from ``  core/`` to
+    the next folder at that depth); one of a nested package after ``envelope/`` there.
+    """
+    blocks: dict[str, str] = {}
+    current = None
+    for line in tree.splitlines():
+        head = line[2:].split(" ", 1)[0] if line.startswith("  ") and line[2] != " " else ""
+        if head.endswith("/"):
+            current = head[:-1]
+            blocks[current] = ""
+        elif not line.startswith(" "):
+            current = None  # a top-level line (assets/, swarm_env/, ...)
+        if current is not None:
+            blocks[current] += line + "\n"
+    missing = []
+    for module in modules:
+        *folders, file = module.split("/")
+        stem = file.removesuffix(".py")
+        if not folders:
+            named = f"  {file}" in tree
+        else:
+            text = blocks.get(folders[0], "")
+            for inner in folders[1:]:
+                text = text[text.index(f"{inner}/") :] if f"{inner}/" in text else ""
+            named = stem == "__init__" or re.search(rf"\b{re.escape(stem)}\b", text) is not None
+        if not named:
+            missing.append(module)
+    return missing
+
+
+def _package_modules() -> list[str]:
+    return sorted(p.relative_to(PACKAGE).as_posix() for p in PACKAGE.rglob("*.py"))
+
+
+def test_readme_tree_names_every_module():
+    missing = _missing_from_tree(_readme_tree(), _package_modules())
+    assert not missing, f"modules missing from the README's tree: {missing}"
+
+
+def test_readme_tree_rule_catches_a_missing_module():
+    tree = _readme_tree()
+    modules = _package_modules()
+    planted = ["core/planted_module.py", "studies/envelope/planted.py", "planted.py"]
+    assert _missing_from_tree(tree, modules + planted) == planted
+    # a module named under another folder does not count for its own
+    assert _missing_from_tree(tree.replace("kernels (", "(", 1), modules) == ["core/kernels.py"]

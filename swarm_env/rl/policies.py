@@ -17,6 +17,10 @@ A policy is named on the command line as ``NAME[@MODE]``:
     A model saved by ``train`` (its action mode, algorithm and training env are read
     from the ``swarm_env_meta`` stored in the zip; ``@MODE`` must agree). Its rows in
     the tables are labelled with the path as given.
+``ppo-pointmass-virtual``, ``ppo-pointmass-residual``
+    A trained model shipped with the package (:func:`shipped_models`): the zip of that
+    name in ``agents/models/`` of a checkout, package data ``swarm_env.agents`` of an
+    installed wheel (:func:`shipped_model_path`), run as its ``PATH.zip`` would be.
 
 ``zero`` and ``random`` use ``default_mode`` (``--action-mode``, default virtual).
 """
@@ -28,6 +32,7 @@ import pickle
 import re
 import zipfile
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -36,7 +41,9 @@ import numpy as np
 
 from swarm_env.envs.expert import ExpertPolicy
 from swarm_env.envs.spec import ACTION_MODES
+from swarm_env.errors import InvalidValueError, MissingFileError
 from swarm_env.rl.envs import check_compatible
+from swarm_env.validation import choice
 
 __all__ = [
     "BUILTIN_POLICIES",
@@ -46,6 +53,8 @@ __all__ = [
     "make_agent",
     "parse_policies",
     "read_model_meta",
+    "shipped_model_path",
+    "shipped_models",
     "stats_path_for",
 ]
 
@@ -62,7 +71,7 @@ class PolicySpec:
     Attributes
     ----------
     label : str
-        Row name in the tables (a model's path as given).
+        Row name in the tables (a model's path or shipped name, as given).
     kind : {"expert", "zero", "random", "model"}
     action_mode : {"virtual", "residual"}
         The env's action mode for this policy.
@@ -79,24 +88,51 @@ class PolicySpec:
     meta: dict[str, Any] | None = None
 
 
+def _shipped_folder() -> Any:
+    return resources.files("swarm_env.agents") / "models"
+
+
+def shipped_models() -> list[str]:
+    """Names of the trained models shipped with the package (package data
+    ``swarm_env.agents``, i.e. ``agents/models/*.zip`` of a checkout), sorted."""
+    folder = _shipped_folder()
+    if not folder.is_dir():
+        return []
+    return sorted(e.name[: -len(".zip")] for e in folder.iterdir() if e.name.endswith(".zip"))
+
+
+def shipped_model_path(name: str) -> Path:
+    """Path of the shipped model ``name`` (e.g. ``"ppo-pointmass-virtual"``).
+
+    Works from a checkout and from an installed wheel alike (:mod:`importlib.resources`).
+
+    Raises
+    ------
+    InvalidValueError
+        If no model of that name is shipped; the message lists the shipped ones.
+    """
+    choice("shipped model", name, shipped_models())
+    return Path(str(_shipped_folder() / f"{name}.zip"))
+
+
 def read_model_meta(path: str | Path) -> dict[str, Any]:
     """The ``swarm_env_meta`` of a model zip saved by ``train`` (no SB3 import).
 
     Raises
     ------
-    FileNotFoundError
-        No such file.
-    ValueError
+    MissingFileError
+        No such file (a ``FileNotFoundError``).
+    InvalidValueError
         Not an SB3 zip, or saved without the metadata (not by ``train``).
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"model file not found: {path}")
+        raise MissingFileError(f"model file not found: {path}")
     try:
         with zipfile.ZipFile(path) as zf:
             data = json.loads(zf.read("data"))
     except (zipfile.BadZipFile, KeyError, ValueError) as exc:
-        raise ValueError(f"{path} is not a stable-baselines3 model zip ({exc})") from None
+        raise InvalidValueError(f"{path} is not a stable-baselines3 model zip ({exc})") from None
     meta = data.get("swarm_env_meta")
     if not isinstance(meta, dict) or "action_mode" not in meta:
         # fall back on the train.json of the run folder (checkpoints are one level down)
@@ -112,7 +148,7 @@ def read_model_meta(path: str | Path) -> dict[str, Any]:
                     "normalize": summary["normalize"] is not None,
                     "signature": summary["env_signature"],
                 }
-        raise ValueError(
+        raise InvalidValueError(
             f"{path} has no swarm_env metadata and no train.json beside it: "
             "save models with `energetic-swarm train`"
         )
@@ -154,25 +190,29 @@ def parse_policies(policies: str | list[str], default_mode: str | None = None) -
 
     Raises
     ------
-    ValueError
+    InvalidValueError
         Empty list, unknown name, unknown mode, duplicate policy, a model whose
-        stored action mode differs from the one asked for.
-    FileNotFoundError
-        A model path that does not exist.
+        stored action mode differs from the one asked for (a ``ValueError``).
+    MissingFileError
+        A model path that does not exist (a ``FileNotFoundError``).
     """
     items = policies.split(",") if isinstance(policies, str) else list(policies)
     items = [p.strip() for p in items if p.strip()]
     if not items:
-        raise ValueError("no policies given; use e.g. expert,zero,random,runs/x/best_model.zip")
+        raise InvalidValueError(
+            "no policies given; use e.g. expert,zero,random,runs/x/best_model.zip"
+        )
     if default_mode is not None and default_mode not in ACTION_MODES:
-        raise ValueError(f"action mode must be one of {list(ACTION_MODES)}, got {default_mode!r}")
+        raise InvalidValueError(
+            f"action mode must be one of {list(ACTION_MODES)}, got {default_mode!r}"
+        )
     specs: list[PolicySpec] = []
     for item in items:
         name, mode = item, None
         if "@" in item:
             name, _, mode = item.rpartition("@")
             if mode not in ACTION_MODES:
-                raise ValueError(
+                raise InvalidValueError(
                     f"policy {item!r}: unknown action mode {mode!r}; allowed: {list(ACTION_MODES)}"
                 )
         if name in BUILTIN_POLICIES:
@@ -181,25 +221,26 @@ def parse_policies(policies: str | list[str], default_mode: str | None = None) -
             label = name if mode == _builtin_default(name, default_mode) else f"{name}@{mode}"
             specs.append(PolicySpec(label, name, mode))
             continue
-        if not name.endswith(".zip"):
-            raise ValueError(
-                f"unknown policy {name!r}; allowed: {list(BUILTIN_POLICIES)} or a model "
-                "PATH.zip saved by `energetic-swarm train`"
+        shipped = shipped_models()
+        if not name.endswith(".zip") and name not in shipped:
+            raise InvalidValueError(
+                f"unknown policy {name!r}; allowed: {list(BUILTIN_POLICIES)}, a shipped model "
+                f"{shipped} or a model PATH.zip saved by `energetic-swarm train`"
             )
-        path = Path(name)
+        path = shipped_model_path(name) if name in shipped else Path(name)
         meta = read_model_meta(path)  # FileNotFoundError for a missing path
         stored = meta["action_mode"]
         asked = mode or default_mode
         if asked is not None and asked != stored:
-            raise ValueError(
+            raise InvalidValueError(
                 f"model {path} was trained with action_mode={stored!r} but action_mode="
                 f"{asked!r} was asked for; its env must use action_mode={stored!r}"
             )
-        specs.append(PolicySpec(name, "model", stored, path, meta))  # labelled by its file
+        specs.append(PolicySpec(name, "model", stored, path, meta))  # labelled as given
     labels = [s.label for s in specs]
     if len(set(labels)) != len(labels):
         dup = sorted({x for x in labels if labels.count(x) > 1})
-        raise ValueError(f"policies {dup} are given more than once")
+        raise InvalidValueError(f"policies {dup} are given more than once")
     return specs
 
 
@@ -261,7 +302,7 @@ class _Model:
         if spec.meta.get("normalize"):
             stats = stats_path_for(spec.path)
             if not stats.is_file():
-                raise FileNotFoundError(
+                raise MissingFileError(
                     f"model {spec.path} was trained with VecNormalize but its statistics "
                     f"{stats} are missing"
                 )
