@@ -451,9 +451,11 @@ def test_rank_deficient_with_bounds() -> None:
     nu = rng.normal(size=N + 2)
     res = allocate(B, nu, lower=-5.0, upper=5.0)
     assert res.status == "infeasible" and np.all(np.abs(res.u) <= 5.0)
-    # The unreachable row keeps its demand; the others are met (bounds are loose).
+    # The unreachable row keeps its demand; the others are met (bounds are loose): the
+    # centre exactly, the potential in least squares under it against the effort.
     assert abs((B @ res.u - nu)[N]) == pytest.approx(abs(nu[N]))
-    assert np.max(np.abs(np.delete(B @ res.u - nu, N))) <= 1e-4
+    others = np.delete(B @ res.u - nu, N)
+    assert np.max(np.abs(others[:N])) <= 1e-6 and abs(others[N]) <= 1e-3
     nu[N] = 0.0
     t = min_feasible_bound(B, nu)
     res = allocate(B, nu, lower=-1.01 * t, upper=1.01 * t)
@@ -669,7 +671,7 @@ def test_rows_win_and_top_priority_rows_stay_exact() -> None:
     err = B @ res.u - nu
     assert np.max(np.abs(err[:N])) <= 1e-6  # the centre rows exact
     assert err[N] == pytest.approx(-0.5, abs=1e-6)  # the temperature took the shortfall
-    assert abs(err[N + 1]) <= 0.5 * 2e-3  # the potential in least squares under them
+    assert abs(err[N + 1]) <= 0.5 * 0.01  # the potential in least squares under them
     np.testing.assert_allclose(res.shortfall, err, atol=1e-12)
 
 

@@ -72,7 +72,8 @@ def test_allocation_residual_and_status_agree_at_every_step(full_run):
     steady = s["t"] >= 5.0
     assert not np.any(status[steady] == "infeasible")
     assert m["allocation_overridden_steps"] > 0
-    assert m["max_inequality_violation"] <= 1e-9
+    # (to the solvers' row tolerance, 1e-9 of the largest limit: m/s^2 of normalised rows)
+    assert m["max_inequality_violation"] <= 1e-8
 
 
 def test_wmr_circle_writes_metrics_and_plots(full_run):

@@ -45,15 +45,11 @@ __all__ = [
 # generalised Hessian is near singular there, and a larger ridge is what helps).
 _ARMIJO = 1e-4
 _HALVINGS = 8
-#: Weight of a lower-priority row against the effort when the top rows are held exact
-#: (:func:`relaxed_solve`, step 1), relative to the row's own scale: row ``i`` of ``B``
-#: gets ``LEXICOGRAPHIC_WEIGHT / (B_i W^-1 B_i')`` (:func:`lexicographic_weights`), so that
-#: where the box allows the row, the effort leaves at most a ``1 / LEXICOGRAPHIC_WEIGHT``
-#: share of its target unmet, at every member count (a centre row's scale falls as 1/M).
-LEXICOGRAPHIC_WEIGHT = 1e4
-#: Weight of an inequality row that must give way, against the heaviest row of ``B u =
-#: nu``: the rows give way by the least (in squares) the box allows.
-ROW_WEIGHT = 1e6
+#: Weight of the lower-priority rows against the effort when the top rows are held
+#: exact (:func:`relaxed_solve`, step 1), times the largest effort weight: large enough
+#: that their residual, not the effort, decides, small enough that the dual stays well
+#: conditioned.
+LEXICOGRAPHIC_WEIGHT = 100.0
 
 
 @dataclass(frozen=True)
@@ -215,11 +211,9 @@ def _gram(C, rows: np.ndarray, cols: np.ndarray, winv: np.ndarray) -> np.ndarray
 
 
 def lexicographic_weights(B: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """``LEXICOGRAPHIC_WEIGHT / (B_i W^-1 B_i')`` for each row ``i`` of ``B`` (a row of
-    ``B`` that vanishes gets the weight of the smallest one that does not)."""
-    scale = np.einsum("ij,ij->i", B, B / w)
-    floor = 1e-12 * max(float(scale.max()), np.finfo(float).tiny)
-    return LEXICOGRAPHIC_WEIGHT / np.maximum(scale, floor)
+    """The weights of the rows of ``B`` below the top priority when the top rows are held
+    exact: :data:`LEXICOGRAPHIC_WEIGHT` times the largest effort weight, each."""
+    return np.full(B.shape[0], LEXICOGRAPHIC_WEIGHT * float(w.max()))
 
 
 def relaxed_solve(
@@ -268,50 +262,49 @@ def relaxed_rows_dual(
     B: np.ndarray,
     nu: np.ndarray,
     w: np.ndarray,
-    v: np.ndarray,
     priorities: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
     G: np.ndarray,
     h: np.ndarray,
     tol: float,
-    y0: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, int] | None:
-    """The relaxed answer with rows ``G u <= h``, in the stated order, by the dual.
-
-    The three tries of :func:`~.fallback.relaxed_rows_solve` as row weights of one dual:
-    the rows hard and the top-priority rows of ``B`` hard (the others weighted by
-    :data:`LEXICOGRAPHIC_WEIGHT`); then the rows hard and every row of ``B`` in weighted
-    least squares (``v``); then the rows soft, :data:`ROW_WEIGHT` times heavier than any
-    row of ``B``. A try the dual proves infeasible passes to the next. Rows that do not
-    bind cost nothing (their multipliers stay at zero), so all ``r`` rows go in at once.
+) -> tuple[np.ndarray | None, np.ndarray | None, int] | None:
+    """The first try of :func:`~.fallback.relaxed_rows_solve` by the dual: the rows and
+    the top-priority rows of ``B`` hard, the others weighted by
+    :data:`LEXICOGRAPHIC_WEIGHT` (well conditioned: the dual settles it in a few steps).
+    Whether the hard rows alone can hold is decided first, without the soft rows (whose
+    largest penalties would make the weak-duality bound loose). Rows that do not bind
+    cost nothing (their multipliers stay at zero), so all ``r`` rows go in at once. The
+    later tries weight the rows of ``B`` by ``10^6`` to ``10^8``, too ill-conditioned for
+    the dual's convergence test: OSQP solves them.
 
     Returns
     -------
-    (u, y, iterations), or None when a try neither converged nor was proved infeasible
-    (the caller then solves the try by OSQP).
+    (u, y, iterations) when the first try converged; (None, None, iterations) when the
+    dual proved it infeasible (the caller goes on with the second try); None when it
+    did not settle or there is no first try (all rows of one priority).
     """
     m = B.shape[0]
-    C, c = _stacked(B, nu, G, h)
     top = priorities >= priorities.max()
+    if top.all():
+        return None
+    C, c = _stacked(B, nu, G, h)
     eq_tol = 1e-9 * max(1.0, float(np.max(np.abs(nu))))
-    row_tol = TOLERANCES.row_tolerance(h)
-    hard_rows = np.full(G.shape[0], np.inf)
-    tries = [(v, hard_rows), (v, np.full(G.shape[0], ROW_WEIGHT * float(v.max())))]
-    if not top.all():
-        tries.insert(0, (np.where(top, np.inf, lexicographic_weights(B, w)), hard_rows))
-    iters = 0
-    for gamma_b, gamma_r in tries:
-        b_tol = np.where(np.isfinite(gamma_b), eq_tol, 0.5 * tol)
-        tols = np.concatenate([b_tol, np.full(G.shape[0], row_tol)])
-        start = y0 if y0 is not None and y0.shape == (C.shape[0],) else None
-        sol = dual_solve(C, c, m, w, lo, hi, np.concatenate([gamma_b, gamma_r]), start, tol=tols)
-        iters += sol.iterations
-        if sol.status == "converged":
-            return sol.u, sol.y, iters
-        if sol.status != "infeasible":
-            return None
-    return None
+    row_tol = 0.1 * TOLERANCES.row_tolerance(h)  # a tenth: the answer holds them with room
+    gamma = np.concatenate([np.where(top, np.inf, lexicographic_weights(B, w)),
+                            np.full(G.shape[0], np.inf)])  # fmt: skip
+    tols = np.concatenate([np.where(top, 0.5 * tol, eq_tol), np.full(G.shape[0], row_tol)])
+    hard = ~np.isfinite(gamma)
+    check = dual_solve(C[hard], c[hard], int(top.sum()), w, lo, hi, gamma[hard], None,
+                       tol=tols[hard])  # fmt: skip
+    if check.status == "infeasible":
+        return None, None, check.iterations
+    if check.status != "converged":
+        return None
+    sol = dual_solve(C, c, m, w, lo, hi, gamma, None, tol=tols)
+    if sol.status != "converged":
+        return None
+    return sol.u, sol.y, check.iterations + sol.iterations
 
 
 def rows_dual(
@@ -329,7 +322,7 @@ def rows_dual(
     the optimum, or a proof that no ``u`` in the box meets both."""
     C, c = _stacked(B, nu, G, h)
     m, r = B.shape[0], G.shape[0]
-    tols = np.concatenate([np.full(m, 0.5 * tol), np.full(r, TOLERANCES.row_tolerance(h))])
+    tols = np.concatenate([np.full(m, 0.5 * tol), np.full(r, 0.1 * TOLERANCES.row_tolerance(h))])
     return dual_solve(C, c, m, w, lo, hi, np.full(m + r, np.inf), None, tol=tols)
 
 

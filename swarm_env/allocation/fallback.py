@@ -194,21 +194,30 @@ def relaxed_rows_solve(
     get slacks ``t >= 0`` 10^6 times heavier than any row of ``B u = nu`` (they give way
     by the least the box allows). One sparse QP a try, set up per call (the rows change
     every call); the objective is divided by ``max(v)`` and the answer polished. With
-    ``tol`` (the tolerance on ``B u = nu``), the same tries by the dual first
-    (:func:`~.dual.relaxed_rows_dual`); OSQP decides only where the dual did not settle.
+    ``tol`` (the tolerance on ``B u = nu``), the first try by the dual first
+    (:func:`~.dual.relaxed_rows_dual`); OSQP solves the others.
 
     Returns
     -------
     (u, iterations), or None when OSQP found no finite answer. An inaccurate or
     iteration-capped answer is returned: the caller measures its residual and rows.
     """
-    if tol is not None:
-        found = relaxed_rows_dual(B, nu, w, v, priorities, lo, hi, G, h, tol)
-        if found is not None:
-            return found[0], found[2]
     top = priorities >= priorities.max()
+    tries = [(top, False), (np.zeros_like(top), False), (np.zeros_like(top), True)]
     iters = 0
-    for hard in ((top, False), (np.zeros_like(top), False), (np.zeros_like(top), True)):
+    if tol is not None:
+        found = relaxed_rows_dual(B, nu, w, priorities, lo, hi, G, h, tol)
+        if found is not None and found[0] is not None:
+            if sp.issparse(G):
+                return found[0], found[2]
+            # dense (a small swarm): the exact active-set answer from the dual's, whose
+            # rows then hold to rounding rather than to the dual's tolerance
+            u, ok, it = _augmented(B, nu, w, lexicographic_weights(B, w), top, lo, hi, G, h,
+                                   found[0])  # fmt: skip
+            return (u if ok else found[0]), found[2] + it
+        if found is not None:  # the first try proved infeasible by the dual
+            iters, tries = found[2], tries[1:]
+    for hard in tries:
         if hard[0].all():
             continue
         found = _relaxed_qp(B, nu, w, v, lo, hi, G, h, *hard)
