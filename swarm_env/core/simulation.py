@@ -20,6 +20,7 @@ import scipy.sparse as sp
 
 from swarm_env.allocation import AllocationResult, QPAllocator, allocate
 from swarm_env.core.model import SwarmEvaluation, SwarmModel
+from swarm_env.core.obstacles import obstacle_rows
 from swarm_env.core.placement import initial_state
 from swarm_env.core.references import Reference
 from swarm_env.core.safety import (
@@ -174,6 +175,8 @@ class SwarmSimulation:
         self.allocation = allocation
         self.bounds = bounds
         self.safety = safety
+        #: (k, n) fixed points the members keep ``safety.distance`` from, or None.
+        self.obstacles: np.ndarray | None = None
         m, n = model.num_members, model.dim
         constrained = allocation == "qp" or safety is not None
         self._qp = QPAllocator(n + 2, n * m) if constrained else None
@@ -251,7 +254,10 @@ class SwarmSimulation:
         if not np.isfinite(reach):  # the box's largest acceleration per axis
             reach = float(np.max(np.abs(a_free)) + model.gain.max() * limit)
         speed = speed_rows(self.v, a_free, model.gain, cfg, reach)
-        blocks = [b[:2] for b in (found, traction, speed) if b is not None]
+        fixed = None
+        if self.obstacles is not None:
+            fixed = obstacle_rows(self.x, self.v, a_free, model.gain, self.obstacles, cfg, lo, hi)
+        blocks = [b[:2] for b in (found, traction, speed, fixed) if b is not None]
         if not blocks:
             return self._qp.solve(ev.effectiveness, nu, lo, hi), 0
         G = sp.vstack([b[0] for b in blocks], format="csr")

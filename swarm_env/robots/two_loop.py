@@ -18,11 +18,20 @@ path the robots did not shape: its PD terms work, and the gains set how closely 
 robots follow.  :attr:`TickRecord.tracking_errors` is the distance between each robot
 and its member's planned path after every tracker step, measured before the
 re-initialisation (at a window's end the model then jumps onto the robots).
+
+With a :class:`~swarm_env.robots.faults.FaultConfig` the scheme runs on faulty robots
+(:mod:`swarm_env.robots.faults`): the tracker and the model see noisy measurements, the
+wheel commands arrive late, friction and mass differ per robot, and a robot that fails is
+halted and left as a fixed obstacle (a barrier row for every other member) while the
+swarm goes on with the others, its task posed for the members that remain (``resize``).
+Collisions, tracking errors and :attr:`TickRecord.robots` are the true state.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -31,6 +40,7 @@ import numpy as np
 from swarm_env.core.neighbours import closest_distance
 from swarm_env.core.simulation import StepRecord, SwarmSimulation
 from swarm_env.errors import InvalidValueError
+from swarm_env.robots.faults import DelayLine, EpisodeFaults, FaultConfig, fault_rng, noise_margin
 from swarm_env.robots.tracking import DFLTracker, wheel_command
 from swarm_env.validation import integer, positive_float
 
@@ -191,6 +201,11 @@ class TickRecord:
     closest : float, m
         The robots' closest pair over the tick: at its start and after every physics
         step (also between tracker steps when the tracker runs slower than physics).
+        Failed robots count (they are obstacles).
+    active : (N',) int array or None
+        The robots still running (the members of ``step``, in order), or None while all
+        run. Rows of failed robots are NaN in ``member_position``, ``member_next`` and
+        ``tracking_errors``.
     """
 
     t: float
@@ -204,6 +219,7 @@ class TickRecord:
     robot_positions: np.ndarray
     window_start: bool
     closest: float = float("inf")
+    active: np.ndarray | None = None
 
     @property
     def tracking_error(self) -> np.ndarray:
@@ -221,9 +237,27 @@ class TwoLoop:
     world : RobotWorld
         One robot per member, ``world.physics_hz == config.physics_hz``.
     config : TwoLoopConfig
+    faults : FaultConfig, optional
+        Faults of the robots, drawn at every :meth:`reset` (None or ``FaultConfig()``:
+        none, and the scheme is exactly the fault-free one).
+    rng : numpy.random.Generator, optional
+        The faults' stream (default :func:`~swarm_env.robots.faults.fault_rng` of the
+        fault seed, or fresh entropy without one).
+    resize : callable ``M -> SwarmSimulation``, optional
+        The task's swarm simulation posed for ``M`` members, for the members that remain
+        after a failure; needed when ``faults`` has failures.
     """
 
-    def __init__(self, sim: SwarmSimulation, world: RobotWorld, config: TwoLoopConfig) -> None:
+    def __init__(
+        self,
+        sim: SwarmSimulation,
+        world: RobotWorld,
+        config: TwoLoopConfig,
+        *,
+        faults: FaultConfig | None = None,
+        rng: np.random.Generator | None = None,
+        resize: Callable[[int], SwarmSimulation] | None = None,
+    ) -> None:
         if sim.model.dim != 2:
             raise InvalidValueError(
                 f"robots move in the plane: need dim=2, got dim={sim.model.dim}"
@@ -251,25 +285,100 @@ class TwoLoop:
         self._physics_per_track = config.physics_hz // config.tracker_hz
         self._phase = 0  # ticks done in the current window
         self._robot_state: RobotState | None = None
+        self._true_state: RobotState | None = None
+        self.faults = faults if faults is not None and faults.active else None
+        if self.faults is not None:
+            self.faults.check_run(world.num_robots, None)
+            if self.faults.failures and resize is None:
+                raise InvalidValueError("robot failures need resize (the task for fewer members)")
+        self._rng = rng if rng is not None else fault_rng(None, getattr(faults, "seed", None))
+        self._resize = resize
+        self._full = (sim, self.tracker)  # the swarm of every robot (reset returns to it)
+        self._base_safety = sim.safety
+        self.episode: EpisodeFaults | None = None  # this episode's faults, as drawn
+        self.active: np.ndarray | None = None  # running robots once one has failed
+        self._pending: list[tuple[int, float]] = []
+        self._obstacles: list[np.ndarray] = []
+        self._delay: DelayLine | None = None
 
     def reset(self, x: np.ndarray, v: np.ndarray, t: float = 0.0) -> RobotState:
-        """Place members and robots at ``x`` (heading along ``v``), xi at |v|."""
+        """Place members and robots at ``x`` (heading along ``v``), xi at |v|; draw the
+        episode's faults."""
+        self.sim, self.tracker = self._full
         self.sim.reset(x, v, t)
         headings = np.arctan2(v[:, 1], v[:, 0])
         speeds = np.linalg.norm(v, axis=1)
+        if self.faults is not None:
+            self._start_faults(speeds)
         # robots start rolling with their members: from rest they would trail by metres
         self.world.reset(x, headings, speeds=speeds)
         self.tracker.reset(speeds)
         self._phase = 0
-        self._robot_state = self.world.measure()
-        return self._robot_state
+        self._measure()
+        return self.robot_state
+
+    def _start_faults(self, speeds: np.ndarray) -> None:
+        """Draw this episode's faults and set them up (friction, mass, margin, delay)."""
+        assert self.faults is not None
+        world = self.world
+        ep = self.episode = self.faults.draw(world.num_robots, self._rng)
+        world.halted = ()  # failed robots of an earlier episode run again
+        world.set_dynamics(ep.friction, ep.mass)
+        self._safen(self.sim, self._base_safety)
+        self.active, self._pending, self._obstacles = None, list(ep.failures), []
+        self._delay = None
+        if ep.actuation_delay > 0:
+            rate = speeds / world.robot.wheel_radius  # the reset's wheel speeds
+            self._delay = DelayLine(ep.actuation_delay, rate, rate)
+
+    def _safen(self, sim: SwarmSimulation, base) -> None:
+        """``sim``'s barriers: ``base`` with its distance widened by the margin of this
+        episode's sensor noise (:func:`~swarm_env.robots.faults.noise_margin`)."""
+        sigma = 0.0 if self.episode is None else self.episode.sensor_noise
+        if base is not None and sigma > 0:
+            base = dataclasses.replace(base, distance=base.distance + noise_margin(sigma))
+        sim.safety = base
+
+    def _measure(self) -> None:
+        """Read the robots: the true state, and the state the sensors report."""
+        true = self.world.measure()
+        self._true_state = true
+        self._robot_state = true if self.episode is None else self.episode.measure(true)
+
+    def _fail(self, index: int) -> None:
+        """Robot ``index`` stops for good; the swarm goes on with the robots still running."""
+        assert self._resize is not None
+        self.world.halt(index)
+        self._measure()
+        running = np.arange(self.world.num_robots) if self.active is None else self.active
+        keep = running != index
+        self.active = running[keep]
+        self._obstacles.append(self.robot_state.position[index].copy())
+        xi = self.tracker.xi[keep]
+        t = self.sim.t
+        sim = self._resize(len(self.active))
+        self._safen(sim, sim.safety)
+        sim.obstacles = np.array(self._obstacles)
+        sim.t = t
+        cfg = self.config
+        self.sim = sim
+        self.tracker = DFLTracker(len(self.active), cfg.kp, cfg.kd, cfg.xi_min)
+        self.tracker.reset(xi)
+        self._phase = 0  # the new swarm starts from the robots at once
 
     @property
     def robot_state(self) -> RobotState:
-        """Robot state at the current tick."""
+        """Robot state at the current tick, as measured (with sensor noise, if any)."""
         if self._robot_state is None:
             raise RuntimeError("call reset() first")
         return self._robot_state
+
+    @property
+    def true_state(self) -> RobotState:
+        """Robot state at the current tick, without sensor noise."""
+        if self._true_state is None:
+            raise RuntimeError("call reset() first")
+        return self._true_state
 
     @property
     def window_starts(self) -> bool:
@@ -284,6 +393,8 @@ class TwoLoop:
         """
         if self.window_starts:
             st = self.robot_state
+            if self.active is not None:
+                return st.position[self.active], st.velocity[self.active]
             return st.position, st.velocity
         return self.sim.x, self.sim.v
 
@@ -295,11 +406,16 @@ class TwoLoop:
         nu : (4,) array, optional
             Virtual input for this tick; ``None`` uses the simulation's controller.
         """
-        state = self.robot_state
+        while self._pending and self.sim.t >= self._pending[0][1] - 1e-9:
+            self._fail(self._pending.pop(0)[0])
+        state, true0, act = self.robot_state, self.true_state, self.active
         sim = self.sim
         start = self._phase == 0
         if start:  # step 3 of the scheme (for the previous window): re-initialise
-            sim.reset(state.position, state.velocity, sim.t)
+            if act is None:
+                sim.reset(state.position, state.velocity, sim.t)
+            else:
+                sim.reset(state.position[act], state.velocity[act], sim.t)
         x0, v0 = sim.x, sim.v
         rec = sim.control(nu)
         a0 = sim.advance(rec.u, interaction=rec.evaluation.interaction)
@@ -312,40 +428,70 @@ class TwoLoop:
         ref_v = (bv @ knots).reshape(shape)
         ref_a = (ba @ knots).reshape(shape)
         steps = self.config.tracker_steps
-        positions = np.empty((steps, self.world.num_robots, 2))
-        saturated = np.zeros(self.world.num_robots, dtype=bool)
-        current = state
+        n_all = self.world.num_robots
+        positions = np.empty((steps, n_all, 2))
+        saturated = np.zeros(n_all, dtype=bool)
+        seen = current = state  # as measured; current: the truth
         robot = self.world.robot
         world, tracker, h_track = self.world, self.tracker, self._h
         slip = self.config.slip
-        closest = closest_distance(state.position)
-        between = self._physics_per_track > 1
+        closest = closest_distance(true0.position)
+        per_track = self._physics_per_track
+        between = per_track > 1
+        delay = self._delay
         for s in range(steps):
-            # xi re-synchronised to the measured forward speed (see DFLTracker.command)
+            pos, head, vel = seen.position, seen.heading, seen.velocity
+            if act is not None:
+                pos, head, vel = pos[act], head[act], vel[act]
             # xi kept within the traction window of the measured forward speed
             v_cmd, omega = tracker.step(
-                current.position, current.heading, ref_p[s], ref_v[s], ref_a[s], h_track,
-                current.velocity, slip=slip, measured_speed=True,
+                pos, head, ref_p[s], ref_v[s], ref_a[s], h_track, vel, slip=slip,
+                measured_speed=True,
             )  # fmt: skip
             wheels = wheel_command(v_cmd, omega, robot)
             if wheels.saturated.any():
                 # anti-windup: the integrator keeps the speed the wheels were given
                 rim = 0.5 * robot.wheel_radius * (wheels.left + wheels.right)
                 tracker.hold(rim, wheels.saturated)
-            saturated |= wheels.saturated
-            world.drive(wheels.left, wheels.right)
-            if between:  # check the pairs after every physics step, not only tracked ones
-                for _ in range(self._physics_per_track - 1):
+            left, right, sat = wheels.left, wheels.right, wheels.saturated
+            if act is not None:  # failed robots get nothing (their motors are off)
+                left, right, sat = _spread(left, act, n_all), _spread(right, act, n_all), \
+                    _spread(sat, act, n_all)  # fmt: skip
+            saturated |= sat
+            if delay is not None:  # each physics step gets the command given K steps before
+                for k in range(per_track):
+                    world.drive(*delay.push(left, right))
                     world.step(1)
-                    closest = min(closest, closest_distance(world.positions()))
-            world.step(1 if between else self._physics_per_track)
-            current = world.measure()
+                    if k < per_track - 1:
+                        closest = min(closest, closest_distance(world.positions()))
+            else:
+                world.drive(left, right)
+                if between:  # check the pairs after every physics step, not only tracked ones
+                    for _ in range(per_track - 1):
+                        world.step(1)
+                        closest = min(closest, closest_distance(world.positions()))
+                world.step(1 if between else per_track)
+            self._measure()
+            current, seen = self._true_state, self._robot_state
             positions[s] = current.position
             closest = min(closest, closest_distance(current.position))
-        d = positions - ref_p[1:]
-        errors = np.sqrt(np.einsum("snk,snk->sn", d, d))
-        self._robot_state = current
+        x1 = sim.x
+        if act is None:
+            d = positions - ref_p[1:]
+            errors = np.sqrt(np.einsum("snk,snk->sn", d, d))
+        else:  # the running robots against their members; NaN for the failed
+            d = positions[:, act] - ref_p[1:]
+            errors = np.full((steps, n_all), np.nan)
+            errors[:, act] = np.sqrt(np.einsum("snk,snk->sn", d, d))
+            x0, x1 = _spread(x0, act, n_all, np.nan), _spread(x1, act, n_all, np.nan)
         self._phase = (self._phase + 1) % self.config.ticks_per_window
         return TickRecord(
-            rec.t, rec, x0, sim.x, state, current, saturated, errors, positions, start, closest
+            rec.t, rec, x0, x1, true0, current, saturated, errors, positions, start, closest, act
         )
+
+
+def _spread(values: np.ndarray, active: np.ndarray, n: int, fill: float = 0) -> np.ndarray:
+    """``values`` of the running robots at their rows of an ``n``-robot array."""
+    out = np.full((n,) + values.shape[1:], fill, dtype=values.dtype if fill == 0 else float)
+    out[active] = values
+    return out

@@ -23,7 +23,7 @@ import pybullet as p
 import pybullet_data
 from numpy.typing import ArrayLike, NDArray
 
-from swarm_env.errors import DisplayUnavailableError, NotCopyableError
+from swarm_env.errors import DisplayUnavailableError, InvalidValueError, NotCopyableError
 from swarm_env.robots.model import LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT, RobotModel
 from swarm_env.robots.state import GROUND_RGBA, ROBOT_COLORS, RobotState, display_available
 from swarm_env.validation import finite_array, integer
@@ -101,6 +101,8 @@ class RobotWorld:
         self.rng = np.random.default_rng(seed)
         self.gui = bool(gui)
         self._steps = 0
+        self.halted: tuple[int, ...] = ()  # robots whose motors are off (:meth:`halt`)
+        self._factors = (np.ones(self.num_robots), np.ones(self.num_robots))  # friction, mass
         self._colors = tuple(ROBOT_COLORS[i % len(ROBOT_COLORS)] for i in range(self.num_robots))
         self._connect()
 
@@ -317,8 +319,50 @@ class RobotWorld:
         without the cost of connecting a new physics client (or reopening a GUI window).
         """
         p.restoreState(stateId=self._initial_state, physicsClientId=self._cid())
+        self.halted = ()
+        self.set_dynamics()
         self.set_wheel_speeds(np.zeros(self.num_robots), np.zeros(self.num_robots))
         self._steps = 0
+
+    def set_dynamics(self, friction: ArrayLike | None = None, mass: ArrayLike | None = None):
+        """Scale each robot's tyre friction, and its links' masses and inertias, by (N,)
+        factors > 0 relative to the URDF (None: all 1, as built; the motor torque stays).
+        Only robots whose factor changes are touched. Raises InvalidValueError otherwise."""
+        cid, n = self._cid(), self.num_robots
+        f, m = (np.ones(n) if g is None else finite_array(k, g, (n,)) for k, g in
+                (("friction", friction), ("mass", mass)))  # fmt: skip
+        if min(f.min(), m.min()) <= 0.0:
+            raise InvalidValueError(f"factors must be > 0, got {f.tolist()} and {m.tolist()}")
+        links = range(-1, p.getNumJoints(self._bodies[0], physicsClientId=cid))
+        if not hasattr(self, "_urdf_dynamics"):  # read once, before any change
+            info = p.getDynamicsInfo
+            self._urdf_dynamics = {j: info(self._bodies[0], j, physicsClientId=cid) for j in links}
+        base, change = self._urdf_dynamics, p.changeDynamics
+        for i, body in enumerate(self._bodies):
+            for j in self._wheels if f[i] != self._factors[0][i] else ():
+                change(body, j, lateralFriction=base[j][1] * f[i], physicsClientId=cid)
+            for j in links if m[i] != self._factors[1][i] else ():
+                inertia = tuple(float(c) * m[i] for c in base[j][2])
+                change(body, j, mass=base[j][0] * m[i], localInertiaDiagonal=inertia,
+                       physicsClientId=cid)  # fmt: skip
+        self._factors = (f, m)
+
+    def halt(self, index: int) -> None:
+        """Stop robot ``index`` dead (base and wheels set at rest) and switch its motors
+        off for good: later :meth:`drive` calls leave it alone (:attr:`halted`)."""
+        cid, i = self._cid(), integer("index", index, 0, self.num_robots - 1)
+        body = self._bodies[i]
+        p.resetBaseVelocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=cid)
+        for j in self._wheels:
+            angle = p.getJointState(body, j, physicsClientId=cid)[0]
+            p.resetJointState(body, j, angle, 0.0, physicsClientId=cid)
+        self.halted = tuple(sorted({*self.halted, i}))
+        self._motors_off()
+
+    def _motors_off(self) -> None:
+        for i in self.halted:
+            p.setJointMotorControlArray(self._bodies[i], self._wheels, p.VELOCITY_CONTROL,
+                targetVelocities=(0, 0), forces=(0, 0), physicsClientId=self._cid())  # fmt: skip
 
     def follow_camera(
         self, target: ArrayLike, *, distance: float, yaw: float, pitch: float
@@ -372,7 +416,10 @@ class RobotWorld:
         control = p.setJointMotorControlArray
         wheels, forces, mode = self._wheels, self._wheel_force, p.VELOCITY_CONTROL
         self._targets = (left, right)  # re-applied after a restore (see __setstate__)
-        for body, wl, wr in zip(self._bodies, left.tolist(), right.tolist(), strict=True):
+        items = zip(self._bodies, left.tolist(), right.tolist(), strict=True)
+        if self.halted:  # a failed robot's motors stay off
+            items = [item for k, item in enumerate(items) if k not in self.halted]
+        for body, wl, wr in items:
             control(
                 body, wheels, mode, targetVelocities=(wl, wr), forces=forces, physicsClientId=cid
             )
@@ -417,13 +464,7 @@ class RobotWorld:
         self._steps += int(n)
 
     def state(self) -> RobotState:
-        """Current planar state of all robots (two PyBullet queries per robot).
-
-        Returns
-        -------
-        RobotState
-            New arrays owned by the caller.
-        """
+        """Current planar state of all robots (new arrays owned by the caller): :meth:`measure`."""
         return self.measure()
 
     # ------------------------------------------------------------------ rendering
@@ -520,6 +561,9 @@ class RobotWorld:
         finally:
             os.unlink(path)
         self.drive(*state["_targets"])  # motor targets are not part of the saved state
+        factors, self._factors = self._factors, (np.ones(self.num_robots),) * 2
+        self.set_dynamics(*factors)  # nor are friction and mass: set them on the new bodies
+        self._motors_off()
 
     # ------------------------------------------------------------------ lifetime
     def close(self) -> None:

@@ -35,6 +35,7 @@ from swarm_env.core.simulation import (
 )
 from swarm_env.core.sliding import SlidingController
 from swarm_env.errors import InvalidValueError
+from swarm_env.robots.faults import FaultConfig, fault_rng
 from swarm_env.robots.two_loop import TwoLoop, TwoLoopConfig
 from swarm_env.scenarios.scaling import MemberScale
 from swarm_env.validation import check_options, choice, positive_float, positive_int
@@ -42,16 +43,24 @@ from swarm_env.validation import check_options, choice, positive_float, positive
 __all__ = [
     "BASE_MEMBERS",
     "DEFAULT_SAFETY",
+    "NO_FAULTS",
     "WmrConfig",
     "build_simulation",
     "build_two_loop",
     "safety_option",
 ]
 
+#: The fault overrides of :meth:`WmrConfig.with_settings`, and the
+#: :class:`~swarm_env.robots.faults.FaultConfig` field each sets.
+FAULT_SETTINGS = {
+    "sensor_noise": "sensor_noise", "actuation_delay": "actuation_delay",
+    "friction_range": "friction_range", "mass_range": "mass_range",
+    "robot_failure": "failures", "domain_randomization": "randomize", "fault_seed": "seed",
+}  # fmt: skip
 #: The overrides :meth:`WmrConfig.with_settings` takes (``run``, ``seeds``, the robot env).
 SETTINGS = (
     "members", "seed", "duration", "window", "kp", "kd", "tracker_hz", "allocation",
-    "safety", "approach_rate", "forward",
+    "safety", "approach_rate", "forward", *FAULT_SETTINGS,
 )  # fmt: skip
 ALLOCATIONS = ("safe", "plain")
 
@@ -72,6 +81,10 @@ DEFAULT_SAFETY = SafetyConfig(
     distance=0.6, rate=3.0, approach_rate=8.0, acceleration=10.0, forward=6.0, turn_coupling=0.7,
     speed=8.0, min_speed=1.0,
 )  # fmt: skip
+
+
+#: No fault: the robots as built, ideal sensors and motors.
+NO_FAULTS = FaultConfig()
 
 
 def safety_option(safety: object) -> SafetyConfig | None:
@@ -126,6 +139,9 @@ class WmrConfig:
     gains : ControllerGains or None
         None (the default): the six-member gains with the potential's gain and layer
         scaled with J_des (:meth:`MemberScale.gains`).
+    faults : FaultConfig
+        Faults of the robots (:mod:`swarm_env.robots.faults`; default none). Failures
+        must name robots of the run at times inside it.
 
     Use :meth:`with_members` to change ``num_members`` of a config whose targets,
     parameters and gains were defaults (``dataclasses.replace`` keeps the resolved
@@ -145,6 +161,7 @@ class WmrConfig:
     safety: SafetyConfig | None = DEFAULT_SAFETY
     params: SwarmParams | None = None
     gains: ControllerGains | None = None
+    faults: FaultConfig = NO_FAULTS
 
     def __post_init__(self) -> None:
         setf = object.__setattr__
@@ -169,6 +186,9 @@ class WmrConfig:
         if self.potential_target is None:
             setf(self, "potential_target", BASE_POTENTIAL * scale.potential)
         setf(self, "potential_target", positive_float("potential_target", self.potential_target))
+        if not isinstance(self.faults, FaultConfig):
+            raise InvalidValueError(f"faults must be a FaultConfig, got {self.faults!r}")
+        self.faults.check_run(self.num_members, self.duration)
 
     @property
     def scale(self) -> MemberScale:
@@ -242,8 +262,12 @@ class WmrConfig:
             ``duration`` (s), the two-loop scheme's ``window`` (s), ``kp``, ``kd`` and
             ``tracker_hz``, ``allocation`` (``"safe"`` or ``"plain"``), ``safety``
             (True, False or a :class:`SafetyConfig`), and the safe allocation's
-            ``approach_rate`` (1/s) and ``forward`` (m/s^2, 0 for none). None values
-            are ignored.
+            ``approach_rate`` (1/s) and ``forward`` (m/s^2, 0 for none); the faults
+            (:class:`~swarm_env.robots.faults.FaultConfig`) ``sensor_noise`` (m),
+            ``actuation_delay`` (physics steps), ``friction_range`` and ``mass_range``
+            (``(lo, hi)`` or ``"LO,HI"``), ``robot_failure`` (``"I@T"``, ``(I, T)`` or a
+            list of either), ``domain_randomization`` (bool) and ``fault_seed``. None
+            values are ignored.
 
         Raises
         ------
@@ -278,7 +302,15 @@ class WmrConfig:
                 )
             tweaks["forward"] = tweaks.get("forward", base.forward) or None  # 0: no grip rows
             changes["safety"] = dataclasses.replace(base, **tweaks)
+        faults = {FAULT_SETTINGS[k]: given[k] for k in FAULT_SETTINGS if k in given}
+        if faults:
+            changes["faults"] = dataclasses.replace(config.faults, **faults)
         return dataclasses.replace(config, **changes) if changes else config
+
+    def fault_rng(self) -> np.random.Generator:
+        """The faults' random stream of this run (its fault seed, else its seed), apart
+        from the start placement's (:func:`~swarm_env.robots.faults.fault_rng`)."""
+        return fault_rng(self.seed, self.faults.seed)
 
     @property
     def start_radius(self) -> float:
@@ -314,8 +346,26 @@ class WmrConfig:
         )  # fmt: skip
 
 
-def build_two_loop(config: WmrConfig, world=None) -> TwoLoop:
+@dataclass(frozen=True)
+class ResizedTask:
+    """``M -> SwarmSimulation``: the run's task posed for the ``M`` members that remain
+    after a failure (:meth:`WmrConfig.with_members`: J_des, parameters and gains per
+    member), without its faults (the two-loop scheme keeps those)."""
+
+    config: WmrConfig
+
+    def __call__(self, num_members: int) -> SwarmSimulation:
+        config = dataclasses.replace(self.config, faults=NO_FAULTS)
+        return build_simulation(config.with_members(num_members))
+
+
+def build_two_loop(
+    config: WmrConfig, world=None, *, rng: np.random.Generator | None = None
+) -> TwoLoop:
     """The swarm simulation, robot world and tracker of ``config`` (world created if None).
+
+    ``rng`` is the faults' stream (default :meth:`WmrConfig.fault_rng`); it is not used
+    without faults.
 
     Raises
     ------
@@ -333,7 +383,12 @@ def build_two_loop(config: WmrConfig, world=None) -> TwoLoop:
             f"safety.distance={config.safety.distance} m must exceed the robots' collision "
             f"distance 2 x {world.robot.body_radius} m (plus a margin for tracking errors)"
         )
-    return TwoLoop(build_simulation(config), world, config.loop)
+    if not config.faults.active:
+        return TwoLoop(build_simulation(config), world, config.loop)
+    return TwoLoop(
+        build_simulation(config), world, config.loop, faults=config.faults,
+        rng=config.fault_rng() if rng is None else rng, resize=ResizedTask(config),
+    )  # fmt: skip
 
 
 def build_simulation(config: WmrConfig) -> SwarmSimulation:

@@ -54,11 +54,15 @@ def wmr_metrics(series: dict[str, np.ndarray], config: WmrConfig, body_radius: f
         temperature_target=config.temperature_target,
         potential_target=config.potential_target,
     )
+    if "potential_target" in series:  # J_des retargeted after failures: per tick
+        _retarget(m, series, config)
+        _retarget(model, series, config)
     t = series["t"]
     half = t >= t[-1] / 2
     steady = t >= config.bounds.switch_time
     robot_center_err = np.linalg.norm(series["robot_center"] - series["center_ref"], axis=1)
     track = series["tracking_errors"]  # (K, S, N): robot vs planned member, every step
+    mean, peak = (np.nanmean, np.nanmax) if np.isnan(track).any() else (np.mean, np.max)
     dist = series["min_robot_distance"]
     status = Counter(str(s) for s in series["status"])
     transient = ~steady
@@ -77,15 +81,30 @@ def wmr_metrics(series: dict[str, np.ndarray], config: WmrConfig, body_radius: f
         safety_steps=int(np.sum(series["safety_rows"] > 0)),
         model_temperature_steady_error=model["temperature_steady_error"],
         model_potential_steady_error=model["potential_steady_error"],
-        potential_steady_error_relative=m["potential_steady_error"] / config.potential_target,
-        robot_tracking_rmse=float(np.sqrt(np.mean(track[half] ** 2))),
-        robot_tracking_max=float(np.max(track[half])),
+        potential_steady_error_relative=m.pop("_relative", None)
+        or m["potential_steady_error"] / config.potential_target,
+        robot_tracking_rmse=float(np.sqrt(mean(track[half] ** 2))),
+        robot_tracking_max=float(peak(track[half])),
         min_robot_distance=float(np.min(dist)),
         robot_collisions=int(np.sum(dist < 2 * body_radius)),
         collision_distance=2 * body_radius,
         wheel_saturation_steps=int(np.sum(np.any(series["wheel_saturated"], axis=1))),
     )
     return m
+
+
+def _retarget(m: dict, series: dict[str, np.ndarray], config: WmrConfig) -> None:
+    """T and J errors over the last quarter against each tick's J_des (after a failure,
+    the task posed for the robots still running), in place."""
+    n = len(series["t"])
+    start = min(n - 1, int(math.floor(n * 0.75)))
+    target = series["potential_target"][start:]
+    err = np.abs(series["potential"][start:] - target)
+    m["potential_target"] = float(target[-1])
+    m["potential_steady_error"] = float(err.max())
+    m["_relative"] = float(np.max(err / target))
+    temp = series["temperature"][start:]
+    m["temperature_steady_error"] = float(np.max(np.abs(temp - config.temperature_target)))
 
 
 def _shortfall_metrics(shortfall: np.ndarray, steady: np.ndarray) -> dict[str, float]:
@@ -195,7 +214,6 @@ def run_wmr_circle(
             stacklevel=2,
         )
     loop = build_two_loop(config)
-    model = loop.sim.model
     out_dir = Path(out) if out is not None else None
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -213,9 +231,13 @@ def run_wmr_circle(
     wall0 = time.perf_counter()
     try:
         loop.reset(*config.initial_state(rng))
+        retarget = bool(config.faults.failures)
         for _ in tqdm(range(ticks), desc="wmr-circle", disable=not progress, leave=False):
             tick = loop.tick()
-            outputs = _record(rec, tick, model, config)
+            outputs = _record(rec, tick, loop.sim.model, config)
+            if retarget:  # the task of the robots still running
+                rec.add(potential_target=loop.sim.reference.sample(tick.t).potential,
+                        running=len(tick.step.u))  # fmt: skip
             if writer is not None and tick.t + 1e-9 >= next_frame:
                 next_frame += 1.0 / fps
                 writer.append(frames.frame(tick, outputs))
@@ -242,6 +264,10 @@ def run_wmr_circle(
         camera=camera if video_path is not None else None,
         config=_config_dict(config),
     )
+    if loop.episode is not None:  # the faults as drawn for this run
+        metrics["faults"] = loop.episode.summary()
+        active = loop.active
+        metrics["running_robots"] = config.num_members if active is None else len(active)
     result = RunResult(metrics, series, error=error)
     if out_dir is not None:
         _write_outputs(result, rec, config, out_dir, video_path)
@@ -257,7 +283,13 @@ def _record(rec: Recorder, tick, model, config: WmrConfig) -> dict[str, Any]:
     """
     step = tick.step
     robots = tick.robots
-    out = model.outputs(robots.position, robots.velocity)
+    u = step.u
+    if tick.active is None:
+        out = model.outputs(robots.position, robots.velocity)
+    else:  # the swarm of the robots still running; a failed robot's member takes no force
+        out = model.outputs(robots.position[tick.active], robots.velocity[tick.active])
+        u = np.zeros((len(robots.heading), u.shape[1]))
+        u[tick.active] = step.u
     model_out = step.evaluation.outputs
     closest = tick.closest  # every physics step of the tick
     rec.add(
@@ -269,7 +301,7 @@ def _record(rec: Recorder, tick, model, config: WmrConfig) -> dict[str, Any]:
         robot_center=out.center,
         center_ref=config.reference.center(step.t)[0],
         center_error=float(np.linalg.norm(step.control.center_error)),
-        u=step.u,
+        u=u,
         max_abs_u=float(np.max(np.abs(step.u))),
         nu=step.control.nu,
         sliding=step.control.sliding,
