@@ -4,6 +4,7 @@
     energetic-swarm run wmr-circle --out DIR      # Figs. 3-4 with PyBullet robots and video
     energetic-swarm seeds wmr-circle --seeds 0-99 --out DIR   # distribution over seeds
     energetic-swarm seeds point-mass --members 300 --seeds 0-9 --out DIR
+    energetic-swarm robustness --out DIR [--seeds 0-19] [--quick]   # faults, each alone
     energetic-swarm bench [allocation|model|robots|env|envelope|scale|all]
     energetic-swarm envelope | envelope-check             # Fig. 1, fits (37)/(40)
     energetic-swarm train | compare | grid | sbs-video    # RL baselines
@@ -22,7 +23,7 @@ from pathlib import Path
 
 from swarm_env.cli import envelope as envelope_cli
 from swarm_env.cli import rl as agents_cli
-from swarm_env.cli.args import benchmarks_module, int_at_least, positive_float
+from swarm_env.cli.args import benchmarks_module, int_at_least, non_negative_float, positive_float
 from swarm_env.errors import InvalidValueError
 from swarm_env.validation import integer
 
@@ -39,7 +40,8 @@ _members = int_at_least(2, "need at least 2 members, got {val}")
 _WMR_ONLY = {
     "allocation": "safe", "window": None, "kp": None, "kd": None, "tracker_hz": None,
     "no_video": False, "video_format": "mp4", "width": 480, "height": 360, "fps": 25,
-    "camera": "follow",
+    "camera": "follow", "sensor_noise": None, "actuation_delay": None, "friction_range": None,
+    "mass_range": None, "fail": None, "randomize": False, "fault_seed": None,
 }  # fmt: skip
 
 
@@ -123,11 +125,22 @@ def _cmd_run(args: argparse.Namespace) -> int:
 _SETTINGS = ("members", "duration", "window", "kp", "kd", "tracker_hz")
 
 
+#: Fault options of ``run`` and ``seeds`` and the settings they become.
+_FAULTS = {
+    "sensor_noise": "sensor_noise", "actuation_delay": "actuation_delay",
+    "friction_range": "friction_range", "mass_range": "mass_range", "fail": "robot_failure",
+    "fault_seed": "fault_seed",
+}  # fmt: skip
+
+
 def _settings(args: argparse.Namespace) -> dict:
     """The wmr-circle settings given on the command line (only those given)."""
     given = {k: getattr(args, k) for k in _SETTINGS if getattr(args, k) is not None}
     if args.allocation != "safe":
         given["allocation"] = args.allocation
+    given.update({v: getattr(args, k) for k, v in _FAULTS.items() if getattr(args, k) is not None})
+    if args.randomize:
+        given["domain_randomization"] = True
     return given
 
 
@@ -165,6 +178,31 @@ def _cmd_seeds(args: argparse.Namespace) -> int:
     return 0 if report.ok else 1
 
 
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    from swarm_env.studies.robustness import QUICK, run_robustness
+    from swarm_env.studies.seeds import parse_seeds
+
+    default = QUICK[2] if args.quick else "0-19"
+    seeds = parse_seeds(args.seeds if args.seeds is not None else default)
+    faults = None if args.faults is None else [f.strip() for f in args.faults.split(",")]
+    study = run_robustness(
+        args.out, seeds, faults=faults, quick=args.quick, duration=args.duration,
+        workers=args.workers, ray=args.ray, address=args.address, progress=not args.quiet,
+    )  # fmt: skip
+    report = study.report
+    print(
+        f"{len(report.done)} runs done, {len(report.skipped)} loaded, "
+        f"{len(report.failed)} failed ({report.wall_time_s:.0f} s)"
+    )
+    if study.files:
+        print(Path(study.files["summary_md"]).read_text())
+        for name, path in study.files.items():
+            print(f"wrote {name}: {path}")
+    for key, err in report.errors.items():
+        print(f"failed {key}: {err}", file=sys.stderr)
+    return 0 if report.ok else 1
+
+
 def _add_loop_options(parser: argparse.ArgumentParser) -> None:
     """Options of the two-loop scheme and the allocation (wmr-circle)."""
     parser.add_argument(
@@ -189,6 +227,40 @@ def _add_loop_options(parser: argparse.ArgumentParser) -> None:
         help="safe: pairwise barriers and acceleration limits in the QP (default); "
         "plain: the paper's bounded allocation (33) alone",
     )
+
+
+def _add_fault_options(parser: argparse.ArgumentParser) -> None:
+    """Faults of the robots (wmr-circle; ``docs/robustness.md``)."""
+    group = parser.add_argument_group("faults (wmr-circle; docs/robustness.md)")
+    group.add_argument(
+        "--sensor-noise", type=non_negative_float, default=None, metavar="SIGMA",
+        help="Gaussian noise of SIGMA m on measured positions and SIGMA m/s on velocities",
+    )  # fmt: skip
+    group.add_argument(
+        "--actuation-delay", type=int_at_least(0), default=None, metavar="K",
+        help="wheel commands reach the motors K physics steps (K/240 s) late",
+    )  # fmt: skip
+    group.add_argument(
+        "--friction-range", default=None, metavar="LO,HI",
+        help="per-robot tyre friction factors drawn uniformly in [LO, HI] at reset",
+    )  # fmt: skip
+    group.add_argument(
+        "--mass-range", default=None, metavar="LO,HI",
+        help="per-robot mass (and inertia) factors drawn uniformly in [LO, HI] at reset",
+    )  # fmt: skip
+    group.add_argument(
+        "--fail", action="append", default=None, metavar="I@T",
+        help="robot I stops at T s (motors off) and stays as an obstacle; repeatable",
+    )  # fmt: skip
+    group.add_argument(
+        "--randomize", action="store_true",
+        help="domain randomisation: noise, delay, friction and mass drawn per episode from "
+        "the documented preset (options given explicitly keep their values)",
+    )  # fmt: skip
+    group.add_argument(
+        "--fault-seed", type=int_at_least(0), default=None,
+        help="seed of the faults' own random stream (default: the run's seed)",
+    )  # fmt: skip
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -224,6 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_loop_options(run)
+    _add_fault_options(run)
     run.set_defaults(func=_cmd_run)
 
     seeds = sub.add_parser(
@@ -245,7 +318,30 @@ def build_parser() -> argparse.ArgumentParser:
         help="robots (default 6); the task is posed per member, as for run",
     )  # fmt: skip
     _add_loop_options(seeds)
+    _add_fault_options(seeds)
     seeds.set_defaults(func=_cmd_seeds)
+
+    rob = sub.add_parser(
+        "robustness",
+        help="wmr-circle under each fault alone, over levels and seeds (resumable): CSV, "
+        "summary and one plot per fault",
+    )  # fmt: skip
+    rob.add_argument("--out", required=True, help="study folder (created; resumes if present)")
+    rob.add_argument("--seeds", default=None, help="e.g. 0-19 (default 0-19; --quick: 0)")
+    rob.add_argument(
+        "--faults", default=None,
+        help="comma-separated subset of sensor_noise,actuation_delay,friction,mass,failure",
+    )  # fmt: skip
+    rob.add_argument(
+        "--quick", action="store_true",
+        help="a small version: 2 s runs, each fault off and at its largest level",
+    )  # fmt: skip
+    rob.add_argument("--duration", type=_positive_float, default=None, help="simulated seconds")
+    rob.add_argument("--workers", type=int_at_least(1), default=None, help="processes")
+    rob.add_argument("--ray", action="store_true", help="run on Ray instead of processes")
+    rob.add_argument("--address", default=None, help="Ray cluster address (with --ray)")
+    rob.add_argument("--quiet", action="store_true", help="no progress bar")
+    rob.set_defaults(func=_cmd_robustness)
 
     bench = sub.add_parser("bench", help="speed benchmarks, ratios measured in one run")
     bench.add_argument(

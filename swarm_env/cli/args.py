@@ -12,7 +12,7 @@ from collections.abc import Callable
 from swarm_env.validation import arg_type, integer
 from swarm_env.validation import positive_float as _positive_float
 
-__all__ = ["int_at_least", "positive_float"]
+__all__ = ["int_at_least", "non_negative_float", "positive_float"]
 
 
 def int_at_least(minimum: int, message: str | None = None) -> Callable[[str], int]:
@@ -36,6 +36,8 @@ def int_at_least(minimum: int, message: str | None = None) -> Callable[[str], in
 
 #: An argparse type: a number > 0.
 positive_float = arg_type(_positive_float)
+#: An argparse type: a number >= 0.
+non_negative_float = arg_type(_positive_float, allow_zero=True)
 
 
 def benchmarks_module():

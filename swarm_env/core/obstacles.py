@@ -8,7 +8,11 @@ the pairwise barrier of :mod:`swarm_env.core.safety`, ``b = |dx|^2 - D^2`` and
     -n . g_i u_i <= ( |v_i|^2 + dx . a0_i + (alpha_1 + alpha_2) dx . v_i
                       + alpha_1 alpha_2 (|dx|^2 - D^2) / 2 ) / |dx|,
 
-``n = dx / |dx|``. The same safe set (``b' + alpha_1 b >= 0``) and the same guarantee hold.
+``n = dx / |dx|``, with the same rates, the same safe set (``b' + alpha_1 b >= 0``) and the
+same guarantee as a pair of members. A member sweeping past a fixed point closes in at
+the swarm's speed (5 m/s on the circle), not at the few m/s members close in on each
+other, so these rows bind from farther away and ask for more braking than the pair rows
+(``docs/robustness.md``).
 """
 
 from __future__ import annotations
@@ -63,6 +67,7 @@ def obstacle_rows(
     rhs += (a1 + a2) * np.einsum("pk,pk->p", dx, vi) + 0.5 * a1 * a2 * (r2 - config.distance**2)
     rhs /= r
     nrm = dx / r[:, None]
+    # a row can bind only if some force in the box makes its left side exceed h
     bound = np.maximum(np.abs(lo), np.abs(hi)).reshape(m, n).max(axis=1)[i]
     reach = gain[i] * np.abs(nrm).sum(axis=1) * bound
     keep = np.flatnonzero(~np.isfinite(reach) | (reach > rhs))

@@ -14,6 +14,7 @@ from swarm_env.envs.base import SwarmEnvBase
 from swarm_env.envs.spec import CONTROL_HZ, RENDER_MODES, PlantStep
 from swarm_env.envs.tasks import circle_task
 from swarm_env.errors import InvalidValueError
+from swarm_env.robots.faults import fault_rng
 from swarm_env.robots.model import RobotModel
 from swarm_env.robots.two_loop import TwoLoop
 from swarm_env.robots.world import RobotWorld
@@ -39,6 +40,13 @@ _MAKE_OPTIONS = (
     "kd",
     "tracker_hz",
     "safety",
+    "sensor_noise",
+    "actuation_delay",
+    "friction_range",
+    "mass_range",
+    "domain_randomization",
+    "fault_seed",
+    "robot_failure",
 )
 _CAMERAS = ("follow", "overview")
 
@@ -132,6 +140,13 @@ class EnergeticSwarmEnv(SwarmEnvBase):
     * ``window`` (s), ``kp``, ``kd``, ``tracker_hz`` override ``config.loop``
       (:class:`~swarm_env.robots.two_loop.TwoLoopConfig`: a window that is not a whole
       number of control periods or a non-positive gain raises ``ValueError``).
+    * ``sensor_noise`` (m, m/s), ``actuation_delay`` (physics steps), ``friction_range``
+      and ``mass_range`` (per-robot factors ``(lo, hi)``), ``domain_randomization`` (the
+      preset drawn per episode) and ``fault_seed``: the robots' faults, as for
+      ``run wmr-circle`` (:mod:`swarm_env.robots.faults`, ``docs/robustness.md``), drawn
+      at every reset from their own stream (``reset(seed=s)`` seeds it with ``s``, or
+      with ``fault_seed``); the observation then holds the measured robot states.
+      ``robot_failure`` is refused: it would change the number of members mid-episode.
     * ``safety``: True for the default barriers and limits
       (:data:`~swarm_env.scenarios.wmr_circle.DEFAULT_SAFETY`), False for the paper's
       plain allocation, or a :class:`~swarm_env.core.safety.SafetyConfig`; None keeps
@@ -178,6 +193,13 @@ class EnergeticSwarmEnv(SwarmEnvBase):
         kd: float | None = None,
         tracker_hz: int | None = None,
         safety: bool | SafetyConfig | None = None,
+        sensor_noise: float | None = None,
+        actuation_delay: int | None = None,
+        friction_range: Any = None,
+        mass_range: Any = None,
+        domain_randomization: bool | None = None,
+        fault_seed: int | None = None,
+        robot_failure: Any = None,
         **unknown: Any,
     ) -> None:
         check_options("make", unknown, _MAKE_OPTIONS)
@@ -188,8 +210,19 @@ class EnergeticSwarmEnv(SwarmEnvBase):
         if num_members is not None:
             config = config.with_members(positive_int("num_members", num_members, 2))
         self.config = config.with_settings(
-            window=window, kp=kp, kd=kd, tracker_hz=tracker_hz, safety=safety
-        )
+            window=window, kp=kp, kd=kd, tracker_hz=tracker_hz, safety=safety,
+            sensor_noise=sensor_noise, actuation_delay=actuation_delay,
+            friction_range=friction_range, mass_range=mass_range,
+            domain_randomization=domain_randomization, fault_seed=fault_seed,
+            robot_failure=robot_failure,
+        )  # fmt: skip
+        if self.config.faults.failures:
+            raise InvalidValueError(
+                f"robot_failure={robot_failure!r}: a failure changes the number of members "
+                "during the episode, and the env's observation and action keep M members; "
+                "use `energetic-swarm run wmr-circle --fail I@T` (or `seeds`) for failures"
+            )
+        self._fault_rng: np.random.Generator | None = None
         self.robot = RobotModel.from_urdf()
         if render_mode is not None:
             choice("render_mode", render_mode, self.metadata["render_modes"])
@@ -243,7 +276,7 @@ class EnergeticSwarmEnv(SwarmEnvBase):
             world.restart()  # the GUI window stays: the engine returns to its initial state
         try:
             # fresh swarm simulation, allocator and tracker every episode: nothing carries over
-            loop = build_two_loop(cfg, world=world)
+            loop = build_two_loop(cfg, world=world, rng=self._fault_rng)
             loop.sim.model = self._model
             loop.sim.controller = self._controller
             loop.sim.reference = reference
@@ -305,6 +338,11 @@ class EnergeticSwarmEnv(SwarmEnvBase):
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start an episode; see the class docstring."""
+        faults = self.config.faults
+        if faults.active and (seed is not None or self._fault_rng is None):
+            # the faults' own stream: seeded with the episode (or the fault seed), so the
+            # start placement (self.np_random) is the same with faults on or off
+            self._fault_rng = fault_rng(seed, faults.seed)
         out = super().reset(seed=seed, options=options)
         if self.render_mode == "human":
             self._render_human()

@@ -155,7 +155,8 @@ class FaultConfig:
     randomize : bool
         Draw :data:`RANDOMIZE` per episode for the components not given.
     seed : int or None
-        Seed of the fault stream; None (the default) derives it from the run's seed.
+        Selects another fault stream for the same run seed (:func:`fault_rng`); None
+        (the default): the stream of the run's seed alone.
 
     Raises
     ------
@@ -275,9 +276,11 @@ RANDOMIZE = FaultConfig(
 
 
 def fault_rng(run_seed: int | None, fault_seed: int | None = None) -> np.random.Generator:
-    """The faults' random stream: ``fault_seed`` (or else ``run_seed``) under its own spawn
-    key, apart from the stream that places the start."""
-    entropy = fault_seed if fault_seed is not None else run_seed
+    """The faults' random stream, apart from the stream that places the start: seeded by
+    ``run_seed`` and ``fault_seed`` together (either may be None; both None: fresh
+    entropy) under its own spawn key."""
+    given = [s for s in (fault_seed, run_seed) if s is not None]
+    entropy = given if len(given) > 1 else (given[0] if given else None)
     return np.random.default_rng(np.random.SeedSequence(entropy, spawn_key=(FAULT_STREAM,)))
 
 

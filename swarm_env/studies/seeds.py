@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env.errors import InvalidValueError
-from swarm_env.scenarios.wmr_circle import ALLOCATIONS
+from swarm_env.scenarios.wmr_circle import ALLOCATIONS, FAULT_SETTINGS
 from swarm_env.scenarios.wmr_circle import SETTINGS as WMR_SETTINGS
 from swarm_env.studies.sweep import SweepReport, run_sweep, write_json_atomic
 from swarm_env.validation import check_options, choice, integer
@@ -211,13 +211,22 @@ def run_seeds(
         Overrides of the defaults: ``duration`` (s), ``window`` (s), ``kp``, ``kd``,
         ``tracker_hz``, ``allocation`` (``"safe"`` or ``"plain"``), and for the safe
         allocation the barrier's ``approach_rate`` (1/s) and the grip limit ``forward``
-        (m/s^2, 0 for none) of :class:`~swarm_env.core.safety.SafetyConfig`.
+        (m/s^2, 0 for none) of :class:`~swarm_env.core.safety.SafetyConfig`; for
+        ``wmr-circle`` the faults of :meth:`WmrConfig.with_settings` (``sensor_noise``,
+        ``actuation_delay``, ``friction_range``, ``mass_range``, ``robot_failure``,
+        ``domain_randomization``, ``fault_seed``).
     workers, ray, address, progress
         As for :func:`~swarm_env.studies.sweep.run_sweep`.
     """
     choice("scenario", scenario, SCENARIOS)
     settings = dict(settings or {})
     check_options("seed sweep", settings, SETTINGS)
+    faults = sorted(k for k in settings if k in FAULT_SETTINGS)
+    if scenario == "point-mass" and faults:
+        raise InvalidValueError(
+            f"{faults} are faults of the robots: they apply to wmr-circle, not to point-mass "
+            "(the swarm model alone)"
+        )
     if "allocation" in settings:
         choice("allocation", settings["allocation"], ALLOCATIONS)
     if not seeds:
