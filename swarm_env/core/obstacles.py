@@ -35,7 +35,8 @@ def obstacle_rows(
     config: SafetyConfig,
     lo: np.ndarray,
     hi: np.ndarray,
-) -> tuple[sp.csr_matrix, np.ndarray] | None:
+    dense: bool = False,
+) -> tuple[sp.csr_matrix | np.ndarray, np.ndarray] | None:
     """Rows ``G u <= h`` keeping every member ``config.distance`` from every fixed point.
 
     Parameters
@@ -48,10 +49,13 @@ def obstacle_rows(
     config : SafetyConfig
     lo, hi : (M n,) arrays, N
         Force bounds: rows no force within them can violate are dropped.
+    dense : bool
+        Return ``G`` as a dense array (cheaper for a few dozen forces) instead of CSR.
 
     Returns
     -------
-    (G, h) with ``G`` (r, M n) sparse (``n`` nonzeros a row), or None when no row can bind.
+    (G, h) with ``G`` (r, M n) sparse (``n`` nonzeros a row; dense with ``dense``), or None
+    when no row can bind.
     """
     m, n = x.shape
     pts = finite_array("obstacles", obstacles, (None, n))
@@ -76,7 +80,9 @@ def obstacle_rows(
     ik = i[keep]
     cols = ik[:, None] * n + np.arange(n)
     vals = -gain[ik][:, None] * nrm[keep]
-    G = sp.csr_matrix(
-        (vals.ravel(), cols.ravel(), np.arange(keep.size + 1) * n), shape=(keep.size, m * n)
-    )
-    return G, rhs[keep]
+    if dense:
+        G = np.zeros((keep.size, m * n))
+        G[np.arange(keep.size)[:, None], cols] = vals
+        return G, rhs[keep]
+    indptr = np.arange(keep.size + 1) * n
+    return sp.csr_matrix((vals.ravel(), cols.ravel(), indptr), shape=(keep.size, m * n)), rhs[keep]
