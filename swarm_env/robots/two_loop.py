@@ -39,7 +39,7 @@ import numpy as np
 
 from swarm_env.core.neighbours import closest_distance
 from swarm_env.core.simulation import StepRecord, SwarmSimulation
-from swarm_env.errors import InvalidValueError
+from swarm_env.errors import CallOrderError, InvalidValueError
 from swarm_env.robots.faults import DelayLine, EpisodeFaults, FaultConfig, fault_rng, noise_margin
 from swarm_env.robots.tracking import DFLTracker, wheel_command
 from swarm_env.validation import integer, positive_float
@@ -370,14 +370,14 @@ class TwoLoop:
     def robot_state(self) -> RobotState:
         """Robot state at the current tick, as measured (with sensor noise, if any)."""
         if self._robot_state is None:
-            raise RuntimeError("call reset() first")
+            raise CallOrderError("call reset() first")
         return self._robot_state
 
     @property
     def true_state(self) -> RobotState:
         """Robot state at the current tick, without sensor noise."""
         if self._true_state is None:
-            raise RuntimeError("call reset() first")
+            raise CallOrderError("call reset() first")
         return self._true_state
 
     @property

@@ -23,7 +23,13 @@ import pybullet as p
 import pybullet_data
 from numpy.typing import ArrayLike, NDArray
 
-from swarm_env.errors import DisplayUnavailableError, InvalidValueError, NotCopyableError
+from swarm_env.errors import (
+    CallOrderError,
+    DisplayUnavailableError,
+    InvalidValueError,
+    NotCopyableError,
+    SimulationError,
+)
 from swarm_env.robots.model import LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT, RobotModel
 from swarm_env.robots.state import GROUND_RGBA, ROBOT_COLORS, RobotState, display_available
 from swarm_env.validation import finite_array, integer
@@ -94,7 +100,7 @@ class RobotWorld:
         integer("physics_hz", physics_hz, 1)
         self.robot = RobotModel.from_urdf() if robot is None else robot
         if self.robot.urdf_path is None:
-            raise ValueError("robot.urdf_path is None; RobotWorld needs a URDF to load")
+            raise InvalidValueError("robot.urdf_path is None; RobotWorld needs a URDF to load")
         self.num_robots = int(num_robots)
         self.physics_hz = int(physics_hz)
         self.dt = 1.0 / self.physics_hz
@@ -116,7 +122,7 @@ class RobotWorld:
             )
         client = p.connect(p.GUI if self.gui else p.DIRECT)
         if client < 0:
-            raise RuntimeError("could not connect to a PyBullet physics server")
+            raise SimulationError("could not connect to a PyBullet physics server")
         self._client = client
         try:
             self._build(Path(self.robot.urdf_path))
@@ -163,12 +169,15 @@ class RobotWorld:
             names[info[1].decode()] = (j, info)
         missing = [n for n in (LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT) if n not in names]
         if missing:
-            raise RuntimeError(f"{urdf}: joints {missing} not found; joints: {sorted(names)}")
+            raise SimulationError(f"{urdf}: joints {missing} not found; joints: {sorted(names)}")
         self._wheels = [names[LEFT_WHEEL_JOINT][0], names[RIGHT_WHEEL_JOINT][0]]
+        first = self._bodies[0]  # each link's URDF mass, friction and inertia (set_dynamics)
+        self._urdf_dynamics = {j: p.getDynamicsInfo(first, j, physicsClientId=cid)
+                               for j in [-1, *(j for j, _ in names.values())]}  # fmt: skip
         # Motor torque limit from the URDF's <limit effort> (PyBullet's jointMaxForce).
         self._wheel_force = [names[LEFT_WHEEL_JOINT][1][10], names[RIGHT_WHEEL_JOINT][1][10]]
         if min(self._wheel_force) <= 0.0:
-            raise RuntimeError(f"{urdf}: wheel joints need a positive <limit effort>")
+            raise SimulationError(f"{urdf}: wheel joints need a positive <limit effort>")
         motorised = [
             j
             for j, info in names.values()
@@ -231,25 +240,20 @@ class RobotWorld:
         control_period : float, seconds
             Must be a positive integer multiple of ``1 / physics_hz`` (tolerance 1e-9 s).
 
-        Returns
-        -------
-        int
-            ``control_period * physics_hz``.
-
-        Raises
-        ------
-        ValueError
-            If the period is not positive or not a multiple of the physics step.
+        Returns ``control_period * physics_hz``; raises ``InvalidValueError`` if the period
+        is not positive or not a multiple of the physics step.
         """
         try:
             period = float(control_period)
         except (TypeError, ValueError):
-            raise ValueError(f"control_period must be a number, got {control_period!r}") from None
+            raise InvalidValueError(
+                f"control_period must be a number, got {control_period!r}"
+            ) from None
         if not math.isfinite(period) or period <= 0.0:
-            raise ValueError(f"control_period must be positive, got {control_period!r}")
+            raise InvalidValueError(f"control_period must be positive, got {control_period!r}")
         n = round(period * self.physics_hz)
         if n < 1 or abs(n / self.physics_hz - period) > 1e-9:
-            raise ValueError(
+            raise InvalidValueError(
                 f"control_period {period!r} s is not an integer multiple of the physics step "
                 f"1/{self.physics_hz} s; allowed: k/{self.physics_hz} s for integer k >= 1"
             )
@@ -297,7 +301,7 @@ class RobotWorld:
         half = 0.5 * self.robot.axle_length
         wheel = np.stack(((v - w * half), (v + w * half)), axis=1) / self.robot.wheel_radius
         if np.any(np.abs(wheel) > self.robot.max_wheel_speed):
-            raise ValueError(
+            raise InvalidValueError(
                 f"speeds/yaw_rates need wheel speeds up to {np.abs(wheel).max():.1f} rad/s; "
                 f"allowed: |wheel speed| <= max_wheel_speed = {self.robot.max_wheel_speed} rad/s"
             )
@@ -325,26 +329,21 @@ class RobotWorld:
         self._steps = 0
 
     def set_dynamics(self, friction: ArrayLike | None = None, mass: ArrayLike | None = None):
-        """Scale each robot's tyre friction, and its links' masses and inertias, by (N,)
-        factors > 0 relative to the URDF (None: all 1, as built; the motor torque stays).
-        Only robots whose factor changes are touched. Raises InvalidValueError otherwise."""
+        """Scale each robot's tyre friction, and its links' masses and inertias, by (N,) factors
+        > 0 relative to the URDF (None: all 1; the motor torque stays); else InvalidValueError."""
         cid, n = self._cid(), self.num_robots
         f, m = (np.ones(n) if g is None else finite_array(k, g, (n,)) for k, g in
                 (("friction", friction), ("mass", mass)))  # fmt: skip
         if min(f.min(), m.min()) <= 0.0:
             raise InvalidValueError(f"factors must be > 0, got {f.tolist()} and {m.tolist()}")
-        links = range(-1, p.getNumJoints(self._bodies[0], physicsClientId=cid))
-        if not hasattr(self, "_urdf_dynamics"):  # read once, before any change
-            info = p.getDynamicsInfo
-            self._urdf_dynamics = {j: info(self._bodies[0], j, physicsClientId=cid) for j in links}
         base, change = self._urdf_dynamics, p.changeDynamics
+        links = tuple(base)
         for i, body in enumerate(self._bodies):
             for j in self._wheels if f[i] != self._factors[0][i] else ():
                 change(body, j, lateralFriction=base[j][1] * f[i], physicsClientId=cid)
             for j in links if m[i] != self._factors[1][i] else ():
-                inertia = tuple(float(c) * m[i] for c in base[j][2])
-                change(body, j, mass=base[j][0] * m[i], localInertiaDiagonal=inertia,
-                       physicsClientId=cid)  # fmt: skip
+                change(body, j, mass=base[j][0] * m[i], physicsClientId=cid,
+                       localInertiaDiagonal=[c * m[i] for c in base[j][2]])  # fmt: skip
         self._factors = (f, m)
 
     def halt(self, index: int) -> None:
@@ -353,9 +352,8 @@ class RobotWorld:
         cid, i = self._cid(), integer("index", index, 0, self.num_robots - 1)
         body = self._bodies[i]
         p.resetBaseVelocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=cid)
-        for j in self._wheels:
-            angle = p.getJointState(body, j, physicsClientId=cid)[0]
-            p.resetJointState(body, j, angle, 0.0, physicsClientId=cid)
+        for j in self._wheels:  # (the angle of a spherical wheel does not matter)
+            p.resetJointState(body, j, 0.0, 0.0, physicsClientId=cid)
         self.halted = tuple(sorted({*self.halted, i}))
         self._motors_off()
 
@@ -457,7 +455,7 @@ class RobotWorld:
             If ``n`` is not a positive int.
         """
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise ValueError(f"n must be a positive int, got {n!r}")
+            raise InvalidValueError(f"n must be a positive int, got {n!r}")
         cid = self._cid()
         for _ in range(int(n)):
             p.stepSimulation(physicsClientId=cid)
@@ -595,5 +593,5 @@ class RobotWorld:
 
     def _cid(self) -> int:
         if self._client is None:
-            raise RuntimeError("RobotWorld is closed")
+            raise CallOrderError("RobotWorld is closed")
         return self._client
