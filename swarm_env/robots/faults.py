@@ -115,12 +115,10 @@ def parse_failure(value: Any) -> tuple[int, float]:
     else:
         try:
             pair = tuple(value)  # type: ignore[assignment]
-            if len(pair) != 2:
-                raise TypeError
         except TypeError:
-            raise InvalidValueError(
-                f"a failure must be 'I@T' or a pair (I, T), got {value!r}"
-            ) from None
+            pair = ()  # type: ignore[assignment]
+        if len(pair) != 2:
+            raise InvalidValueError(f"a failure must be 'I@T' or a pair (I, T), got {value!r}")
     index = integer("failure robot index", pair[0], 0)
     time = number("failure time", pair[1], 0.0, lo_open=True)
     return index, time
