@@ -131,7 +131,9 @@ class EnergeticSwarmEnv(SwarmEnvBase):
     ``gymnasium.make("EnergeticSwarm-v0", render_mode=None, action_mode="virtual",
     residual_scale=0.25, compute_min_bound=False, reward_weights=None,
     arena_radius=None, width=320, height=240, camera="follow", config=None,
-    num_members=None, window=None, kp=None, kd=None, tracker_hz=None, safety=None)``.
+    num_members=None, window=None, kp=None, kd=None, tracker_hz=None, safety=None,
+    sensor_noise=None, actuation_delay=None, friction_range=None, mass_range=None,
+    domain_randomization=None, fault_seed=None)``.
 
     * ``config``: a :class:`~swarm_env.scenarios.wmr_circle.WmrConfig` (default
       ``WmrConfig()``; its seed and duration are not used).

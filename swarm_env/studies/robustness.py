@@ -42,9 +42,9 @@ __all__ = ["FAIL_TIME", "FAULTS", "QUICK", "Robustness", "fault_settings", "run_
 #: robots that fail.
 FAULTS: dict[str, tuple[float, ...]] = {
     "sensor_noise": (0.0, 0.01, 0.02, 0.05),
-    "actuation_delay": (0, 1, 2, 3, 4),
-    "friction": (1.0, 0.5, 0.75, 1.25, 1.5),
-    "mass": (1.0, 0.7, 0.85, 1.15, 1.3),
+    "actuation_delay": (0, 1, 2, 4),
+    "friction": (1.0, 0.5, 0.75, 1.5),
+    "mass": (1.0, 0.7, 1.15, 1.3),
     "failure": (0, 1),
 }
 #: The unit of each fault's level, for tables and plots.
