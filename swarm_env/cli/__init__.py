@@ -334,7 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     rob.add_argument(
         "--quick", action="store_true",
-        help="a small version: 2 s runs, each fault off and at its largest level",
+        help="a small version: 2 s runs, each fault off and at its harshest level",
     )  # fmt: skip
     rob.add_argument("--duration", type=_positive_float, default=None, help="simulated seconds")
     rob.add_argument("--workers", type=int_at_least(1), default=None, help="processes")

@@ -15,7 +15,7 @@ fault, so it runs once per seed (key ``baseline-seed-S``). The failure's level i
 number of robots that fail: robot ``seed mod M`` at :data:`FAIL_TIME`. After a failure the
 metrics are those of the robots still running, against the task posed for them (J_des
 retargeted per member). ``--quick`` is a small version (2 s runs on seed 0, the failure at
-1 s, each fault off and at its largest level) that checks the pipeline end to end.
+1 s, each fault off and at its harshest level) that checks the pipeline end to end.
 """
 
 from __future__ import annotations
@@ -37,13 +37,13 @@ from swarm_env.validation import check_options, integer, positive_float
 
 __all__ = ["FAIL_TIME", "FAULTS", "QUICK", "Robustness", "fault_settings", "run_robustness"]
 
-#: Levels of each fault; the first is "off". Noise in m (and m/s), delay in physics steps
-#: (1/240 s), friction and mass as factors on every robot, failure as the number of
-#: robots that fail.
+#: Levels of each fault; the first is "off", the last the harshest. Noise in m (and m/s),
+#: delay in physics steps (1/240 s), friction and mass as factors on every robot, failure
+#: as the number of robots that fail.
 FAULTS: dict[str, tuple[float, ...]] = {
     "sensor_noise": (0.0, 0.01, 0.02, 0.05),
     "actuation_delay": (0, 1, 2, 4),
-    "friction": (1.0, 0.5, 0.75, 1.5),
+    "friction": (1.0, 1.5, 0.75, 0.5),
     "mass": (1.0, 0.7, 1.15, 1.3),
     "failure": (0, 1),
 }
@@ -51,7 +51,7 @@ FAULTS: dict[str, tuple[float, ...]] = {
 UNITS = {
     "sensor_noise": "sigma (m, m/s)", "actuation_delay": "delay (physics steps of 1/240 s)",
     "friction": "tyre friction factor", "mass": "mass factor",
-    "failure": "robots failed (robot seed mod M at 10 s)",
+    "failure": "robots failed (robot seed mod M)",
 }  # fmt: skip
 #: When the failing robot stops, s.
 FAIL_TIME = 10.0
@@ -264,7 +264,7 @@ def run_robustness(
     faults : list of str, optional
         Names from :data:`FAULTS`.
     quick : bool
-        Each fault off and at its last level only, runs of :data:`QUICK` seconds with
+        Each fault off and at its harshest (last) level only, runs of :data:`QUICK` seconds with
         the failure at its time (``seeds`` as given).
     duration : float, optional
         Run length, s (default 30, or the quick one); the failure time must lie inside.
