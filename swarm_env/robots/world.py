@@ -107,6 +107,8 @@ class RobotWorld:
         self.rng = np.random.default_rng(seed)
         self.gui = bool(gui)
         self._steps = 0
+        self.halted: tuple[int, ...] = ()  # robots whose motors are off (:meth:`halt`)
+        self._factors = (np.ones(self.num_robots), np.ones(self.num_robots))  # friction, mass
         self._colors = tuple(ROBOT_COLORS[i % len(ROBOT_COLORS)] for i in range(self.num_robots))
         self._connect()
 
@@ -169,6 +171,9 @@ class RobotWorld:
         if missing:
             raise SimulationError(f"{urdf}: joints {missing} not found; joints: {sorted(names)}")
         self._wheels = [names[LEFT_WHEEL_JOINT][0], names[RIGHT_WHEEL_JOINT][0]]
+        first = self._bodies[0]  # each link's URDF mass, friction and inertia (set_dynamics)
+        self._urdf_dynamics = {j: p.getDynamicsInfo(first, j, physicsClientId=cid)
+                               for j in [-1, *(j for j, _ in names.values())]}  # fmt: skip
         # Motor torque limit from the URDF's <limit effort> (PyBullet's jointMaxForce).
         self._wheel_force = [names[LEFT_WHEEL_JOINT][1][10], names[RIGHT_WHEEL_JOINT][1][10]]
         if min(self._wheel_force) <= 0.0:
@@ -235,15 +240,8 @@ class RobotWorld:
         control_period : float, seconds
             Must be a positive integer multiple of ``1 / physics_hz`` (tolerance 1e-9 s).
 
-        Returns
-        -------
-        int
-            ``control_period * physics_hz``.
-
-        Raises
-        ------
-        ValueError
-            If the period is not positive or not a multiple of the physics step.
+        Returns ``control_period * physics_hz``; raises ``InvalidValueError`` if the period
+        is not positive or not a multiple of the physics step.
         """
         try:
             period = float(control_period)
@@ -325,8 +323,44 @@ class RobotWorld:
         without the cost of connecting a new physics client (or reopening a GUI window).
         """
         p.restoreState(stateId=self._initial_state, physicsClientId=self._cid())
+        self.halted = ()
+        self.set_dynamics()
         self.set_wheel_speeds(np.zeros(self.num_robots), np.zeros(self.num_robots))
         self._steps = 0
+
+    def set_dynamics(self, friction: ArrayLike | None = None, mass: ArrayLike | None = None):
+        """Scale each robot's tyre friction, and its links' masses and inertias, by (N,) factors
+        > 0 relative to the URDF (None: all 1; the motor torque stays); else InvalidValueError."""
+        cid, n = self._cid(), self.num_robots
+        f, m = (np.ones(n) if g is None else finite_array(k, g, (n,)) for k, g in
+                (("friction", friction), ("mass", mass)))  # fmt: skip
+        if min(f.min(), m.min()) <= 0.0:
+            raise InvalidValueError(f"factors must be > 0, got {f.tolist()} and {m.tolist()}")
+        base, change = self._urdf_dynamics, p.changeDynamics
+        links = tuple(base)
+        for i, body in enumerate(self._bodies):
+            for j in self._wheels if f[i] != self._factors[0][i] else ():
+                change(body, j, lateralFriction=base[j][1] * f[i], physicsClientId=cid)
+            for j in links if m[i] != self._factors[1][i] else ():
+                change(body, j, mass=base[j][0] * m[i], physicsClientId=cid,
+                       localInertiaDiagonal=[c * m[i] for c in base[j][2]])  # fmt: skip
+        self._factors = (f, m)
+
+    def halt(self, index: int) -> None:
+        """Stop robot ``index`` dead (base and wheels set at rest) and switch its motors
+        off for good: later :meth:`drive` calls leave it alone (:attr:`halted`)."""
+        cid, i = self._cid(), integer("index", index, 0, self.num_robots - 1)
+        body = self._bodies[i]
+        p.resetBaseVelocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=cid)
+        for j in self._wheels:  # (the angle of a spherical wheel does not matter)
+            p.resetJointState(body, j, 0.0, 0.0, physicsClientId=cid)
+        self.halted = tuple(sorted({*self.halted, i}))
+        self._motors_off()
+
+    def _motors_off(self) -> None:
+        for i in self.halted:
+            p.setJointMotorControlArray(self._bodies[i], self._wheels, p.VELOCITY_CONTROL,
+                targetVelocities=(0, 0), forces=(0, 0), physicsClientId=self._cid())  # fmt: skip
 
     def follow_camera(
         self, target: ArrayLike, *, distance: float, yaw: float, pitch: float
@@ -380,7 +414,10 @@ class RobotWorld:
         control = p.setJointMotorControlArray
         wheels, forces, mode = self._wheels, self._wheel_force, p.VELOCITY_CONTROL
         self._targets = (left, right)  # re-applied after a restore (see __setstate__)
-        for body, wl, wr in zip(self._bodies, left.tolist(), right.tolist(), strict=True):
+        items = zip(self._bodies, left.tolist(), right.tolist(), strict=True)
+        if self.halted:  # a failed robot's motors stay off
+            items = [item for k, item in enumerate(items) if k not in self.halted]
+        for body, wl, wr in items:
             control(
                 body, wheels, mode, targetVelocities=(wl, wr), forces=forces, physicsClientId=cid
             )
@@ -425,13 +462,7 @@ class RobotWorld:
         self._steps += int(n)
 
     def state(self) -> RobotState:
-        """Current planar state of all robots (two PyBullet queries per robot).
-
-        Returns
-        -------
-        RobotState
-            New arrays owned by the caller.
-        """
+        """Current planar state of all robots (new arrays owned by the caller): :meth:`measure`."""
         return self.measure()
 
     # ------------------------------------------------------------------ rendering
@@ -528,6 +559,9 @@ class RobotWorld:
         finally:
             os.unlink(path)
         self.drive(*state["_targets"])  # motor targets are not part of the saved state
+        factors, self._factors = self._factors, (np.ones(self.num_robots),) * 2
+        self.set_dynamics(*factors)  # nor are friction and mass: set them on the new bodies
+        self._motors_off()
 
     # ------------------------------------------------------------------ lifetime
     def close(self) -> None:
