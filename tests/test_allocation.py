@@ -364,8 +364,9 @@ def test_public_osqp_api_path_gives_same_answers() -> None:
     t = min_feasible_bound(B, nu)
     fast, public = QPAllocator(*B.shape, dual=False), QPAllocator(*B.shape, dual=False)
     public.solve(B, nu, -1.3 * t, 1.3 * t)
-    assert public._main is not None
-    public._main.raw = None
+    main_problem = public._problems.get(0)  # the OSQP problem without row slots
+    assert main_problem is not None
+    main_problem.raw = None
     for factor in (1.3, 1.1, 0.7, 1.2):
         b = factor * t
         a, c = fast.solve(B, nu, -b, b), public.solve(B, nu, -b, b)

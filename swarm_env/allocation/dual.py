@@ -268,6 +268,7 @@ def relaxed_rows_dual(
     G: np.ndarray,
     h: np.ndarray,
     tol: float,
+    y_b: np.ndarray | None = None,
 ) -> tuple[np.ndarray | None, np.ndarray | None, int] | None:
     """The first try of :func:`~.fallback.relaxed_rows_solve` by the dual: the rows and
     the top-priority rows of ``B`` hard, the others weighted by
@@ -277,6 +278,10 @@ def relaxed_rows_dual(
     cost nothing (their multipliers stay at zero), so all ``r`` rows go in at once. The
     later tries weight the rows of ``B`` by ``10^6`` to ``10^8``, too ill-conditioned for
     the dual's convergence test: OSQP solves them.
+
+    ``y_b`` (the box-bounded dual's multipliers of ``B``, if known) starts the dual where
+    few rows are violated: a start at zero violates many, and each violated row enlarges
+    the Newton system.
 
     Returns
     -------
@@ -295,13 +300,16 @@ def relaxed_rows_dual(
                             np.full(G.shape[0], np.inf)])  # fmt: skip
     tols = np.concatenate([np.where(top, 0.5 * tol, eq_tol), np.full(G.shape[0], row_tol)])
     hard = ~np.isfinite(gamma)
-    check = dual_solve(C[hard], c[hard], int(top.sum()), w, lo, hi, gamma[hard], None,
+    start = None if y_b is None else np.concatenate([y_b[top], np.zeros(G.shape[0])])
+    check = dual_solve(C[hard], c[hard], int(top.sum()), w, lo, hi, gamma[hard], start,
                        tol=tols[hard])  # fmt: skip
     if check.status == "infeasible":
         return None, None, check.iterations
     if check.status != "converged":
         return None
-    sol = dual_solve(C, c, m, w, lo, hi, gamma, None, tol=tols)
+    start = np.zeros(C.shape[0])
+    start[hard] = check.y  # the soft rows' multipliers from zero
+    sol = dual_solve(C, c, m, w, lo, hi, gamma, start, tol=tols)
     if sol.status != "converged":
         return None
     return sol.u, sol.y, check.iterations + sol.iterations
@@ -316,6 +324,7 @@ def rows_dual(
     G: np.ndarray,
     h: np.ndarray,
     tol: float,
+    y0: np.ndarray | None = None,
 ) -> DualSolution:
     """The QP with rows, ``B u = nu`` and ``G u <= h`` hard in the box, by the dual with
     every row at once (rows that do not bind keep a zero multiplier and cost nothing):
@@ -323,7 +332,8 @@ def rows_dual(
     C, c = _stacked(B, nu, G, h)
     m, r = B.shape[0], G.shape[0]
     tols = np.concatenate([np.full(m, 0.5 * tol), np.full(r, 0.1 * TOLERANCES.row_tolerance(h))])
-    return dual_solve(C, c, m, w, lo, hi, np.full(m + r, np.inf), None, tol=tols)
+    start = None if y0 is None else np.concatenate([y0, np.zeros(r)])  # the box's multipliers
+    return dual_solve(C, c, m, w, lo, hi, np.full(m + r, np.inf), start, tol=tols)
 
 
 def _stacked(B, nu, G, h):

@@ -184,10 +184,12 @@ def relaxed_rows_solve(
     G: np.ndarray,
     h: np.ndarray,
     tol: float | None = None,
+    y_b: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int] | None:
     """The relaxed allocation with hard rows ``G u <= h`` by OSQP, in the stated order.
 
     ``min 1/2 [u' W u + s' V s]`` s.t. ``B_soft u - s = nu_soft``, ``B_hard u = nu_hard``,
+    (``V``: :data:`~.dual.LEXICOGRAPHIC_WEIGHT` times the priorities squared, relative),
     box, ``G u <= h``: first with the highest-priority rows hard (by default the center
     exact, temperature and potential in least squares), and if that is infeasible with every
     row of ``B u = nu`` soft; if even the box and the rows alone are infeasible, the rows
@@ -206,7 +208,7 @@ def relaxed_rows_solve(
     tries = [(top, False), (np.zeros_like(top), False), (np.zeros_like(top), True)]
     iters = 0
     if tol is not None:
-        found = relaxed_rows_dual(B, nu, w, priorities, lo, hi, G, h, tol)
+        found = relaxed_rows_dual(B, nu, w, priorities, lo, hi, G, h, tol, y_b)
         if found is not None and found[0] is not None:
             if sp.issparse(G):
                 return found[0], found[2]
@@ -238,9 +240,11 @@ def _relaxed_qp(B, nu, w, v, lo, hi, G, h, hard, soft_rows):
     r = G.shape[0]
     soft = ~hard
     s = int(soft.sum())
-    # with the top rows hard the others need only outweigh the effort (as in the dual's
-    # LEXICOGRAPHIC_WEIGHT): a narrow weight range, so OSQP's polish finds the active set
-    vs = lexicographic_weights(B, w)[soft] if hard.any() else v[soft]
+    # The soft rows need only outweigh the effort (LEXICOGRAPHIC_WEIGHT), by priority
+    # among themselves (v's ratios, priorities squared): a narrow weight range (10^2 to
+    # 10^4 of the effort, not v's 10^6 to 10^8), so OSQP converges and its polish finds
+    # the active set, and the rows hold to rounding.
+    vs = lexicographic_weights(B, w)[soft] * (v[soft] / v.min())
     top = float(vs.max())
     Bs, Bh, Gs = sp.csr_matrix(B[soft]), sp.csr_matrix(B[hard]), sp.csr_matrix(G)
     weights = [w / top, vs / top]

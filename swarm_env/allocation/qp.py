@@ -154,11 +154,6 @@ class QPAllocator:
         state["_problems"] = {}  # compiled OSQP solvers: rebuilt on demand
         return state
 
-    @property
-    def _main(self) -> OsqpProblem | None:
-        """The OSQP problem without row slots, if it was set up."""
-        return self._problems.get(0)
-
     # ----------------------------------------------------------------- public
     @property
     def has_warm_start(self) -> bool:
@@ -338,7 +333,7 @@ class QPAllocator:
     def _rows_dual(self, p: AllocationProblem) -> AllocationResult | None:
         """The QP with its rows by the dual (the box alone allows ``B u = nu``): the optimum,
         the relaxed answer when the rows override ``B u = nu``, or None (not settled)."""
-        sol = rows_dual(p.B, p.nu, self.weights, p.lo, p.hi, *p.rows, p.tol)
+        sol = rows_dual(p.B, p.nu, self.weights, p.lo, p.hi, *p.rows, p.tol, self._y)
         if sol.status == "infeasible":
             return self._fallback(p.replace(start=sol.u), sol.iterations, box_ok=True)
         if sol.status != "converged":
@@ -571,7 +566,9 @@ class QPAllocator:
             self._fb_y = None
         else:
             G, h = rows
-            out = relaxed_rows_solve(B, nu, w, v, pri, lo, hi, G, h, tol if self.dual else None)
+            out = relaxed_rows_solve(
+                B, nu, w, v, pri, lo, hi, G, h, tol if self.dual else None, self._y
+            )
             if out is not None:
                 out = (*out, True)
             else:
