@@ -226,11 +226,18 @@ def relaxed_rows_solve(
         if found is None:
             continue
         iters += found[1]
-        if found[2] in PRIMAL_INFEASIBLE:
+        if found[2] in PRIMAL_INFEASIBLE and not hard[1]:
+            if not hard[0].any():
+                # OSQP says the box and the rows alone cannot hold: the exact LP of the
+                # caller's prioritised_solve decides that, not ADMM's detection
+                return None
             continue
         if found[2] not in _ACCEPTED:
             return None
-        return np.clip(found[0][: B.shape[1]], lo, hi), iters
+        u = np.clip(found[0][: B.shape[1]], lo, hi)
+        if not hard[1] and np.max(G @ u - h) > 1e-6 * max(1.0, float(np.max(np.abs(h)))):
+            return None  # an inexact answer that leaves hard rows short: the exact path
+        return u, iters
     return None
 
 
