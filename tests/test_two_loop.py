@@ -142,7 +142,7 @@ def test_the_gains_change_the_two_loop_tracking_error():
     assert soft.min() > 0 and stiff.min() > 0
     # and in the direction the gains set: the stiffer law tracks closer (over 2 s: RMSE
     # 0.86 against 0.88 mm; the traction window and the window re-initialisation bound
-    # what any gain can do; the worst tick, 6.2 against 7.0 mm, is set by the transient's
+    # what any gain can do; the worst tick, 7.0 mm stiff and 6.2 soft, is set by the transient's
     # traction window, not the gains)
     assert np.sqrt(np.mean(stiff**2)) < 0.99 * np.sqrt(np.mean(soft**2))
 
