@@ -220,7 +220,6 @@ def relaxed_solve(
     B: np.ndarray,
     nu: np.ndarray,
     w: np.ndarray,
-    v: np.ndarray,
     priorities: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
@@ -234,7 +233,7 @@ def relaxed_solve(
        ``min 1/2 [u' W u + g |B_o u - nu_o|^2]`` s.t. ``B_top u = nu_top``
        (``g`` from :func:`lexicographic_weights`).
     2. Otherwise every row is met in weighted least squares, ``min 1/2 [u' W u +
-       (B u - nu)' V (B u - nu)]`` (``V = diag(v)``, ``v = gamma priorities^2``: QCAT's
+       (B u - nu)' V (B u - nu)]`` (``V = gamma diag(priorities)^2``: QCAT's
        ``wls_alloc``), by the caller's exact primal active-set method: with weights
        ``10^6`` to ``10^8`` and few components off the box, that problem's dual is too
        ill-conditioned for its convergence test to pin ``u`` down.

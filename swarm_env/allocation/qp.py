@@ -559,7 +559,7 @@ class QPAllocator:
         B, nu, lo, hi, tol, rows = p.B, p.nu, p.lo, p.hi, p.tol, p.rows
         w, v, pri = self.weights, self._fb_v, self.priorities
         if rows is None:
-            relaxed = relaxed_solve(B, nu, w, v, pri, lo, hi, tol, self._fb_y)
+            relaxed = relaxed_solve(B, nu, w, pri, lo, hi, tol, self._fb_y)
             if relaxed is not None:
                 u, self._fb_y, it = relaxed
                 return relaxed_result(B, nu, np.clip(u, lo, hi), tol, iters + it, None, False)
