@@ -453,10 +453,20 @@ def test_rank_deficient_with_bounds() -> None:
     res = allocate(B, nu, lower=-5.0, upper=5.0)
     assert res.status == "infeasible" and np.all(np.abs(res.u) <= 5.0)
     # The unreachable row keeps its demand; the others are met (bounds are loose): the
-    # centre exactly, the potential in least squares under it against the effort.
+    # centre exactly, the potential in least squares under it against the effort, i.e.
+    # min 1/2 [u'u + g (b u - nu_J)^2] s.t. C u = nu_C (g its lexicographic weight), whose
+    # KKT system is linear while no bound is active.
+    from swarm_env.allocation.dual import lexicographic_weights
+
     assert abs((B @ res.u - nu)[N]) == pytest.approx(abs(nu[N]))
     others = np.delete(B @ res.u - nu, N)
-    assert np.max(np.abs(others[:N])) <= 1e-6 and abs(others[N]) <= 1e-3
+    assert np.max(np.abs(others[:N])) <= 1e-6
+    C, b, k = B[:N], B[N + 1], B.shape[1]
+    g = lexicographic_weights(B, np.ones(k))[N + 1]
+    kkt = np.block([[np.eye(k) + g * np.outer(b, b), C.T], [C, np.zeros((N, N))]])
+    expected = np.linalg.solve(kkt, np.concatenate([g * b * nu[N + 1], nu[:N]]))[:k]
+    assert np.abs(expected).max() < 5.0  # no bound active: the closed form applies
+    np.testing.assert_allclose(res.u, expected, atol=1e-8)
     nu[N] = 0.0
     t = min_feasible_bound(B, nu)
     res = allocate(B, nu, lower=-1.01 * t, upper=1.01 * t)

@@ -210,10 +210,16 @@ def _gram(C, rows: np.ndarray, cols: np.ndarray, winv: np.ndarray) -> np.ndarray
     return (Cr * winv[cols]) @ Cr.T
 
 
-def lexicographic_weights(B: np.ndarray, w: np.ndarray) -> np.ndarray:
+def lexicographic_weights(
+    B: np.ndarray, w: np.ndarray, priorities: np.ndarray | None = None
+) -> np.ndarray:
     """The weights of the rows of ``B`` below the top priority when the top rows are held
-    exact: :data:`LEXICOGRAPHIC_WEIGHT` times the largest effort weight, each."""
-    return np.full(B.shape[0], LEXICOGRAPHIC_WEIGHT * float(w.max()))
+    exact: :data:`LEXICOGRAPHIC_WEIGHT` times the largest effort weight, times each row's
+    priority over the smallest, squared (all equal without ``priorities``)."""
+    base = np.full(B.shape[0], LEXICOGRAPHIC_WEIGHT * float(w.max()))
+    if priorities is None:
+        return base
+    return base * (priorities / priorities.min()) ** 2
 
 
 def relaxed_solve(
@@ -250,7 +256,7 @@ def relaxed_solve(
         return None
     # Lexicographic: the top rows exact if the box allows them, the others in least
     # squares under them.
-    gamma = np.where(top, np.inf, lexicographic_weights(B, w))
+    gamma = np.where(top, np.inf, lexicographic_weights(B, w, priorities))
     sol = dual_solve(B, nu, m, w, lo, hi, gamma, y0, tol=np.where(top, 0.5 * tol, tols))
     if sol.status == "converged":
         return sol.u, sol.y, sol.iterations
@@ -274,9 +280,7 @@ def relaxed_rows_dual(
     :data:`LEXICOGRAPHIC_WEIGHT` (well conditioned: the dual settles it in a few steps).
     Whether the hard rows alone can hold is decided first, without the soft rows (whose
     largest penalties would make the weak-duality bound loose). Rows that do not bind
-    cost nothing (their multipliers stay at zero), so all ``r`` rows go in at once. The
-    later tries weight the rows of ``B`` by ``10^6`` to ``10^8``, too ill-conditioned for
-    the dual's convergence test: OSQP solves them.
+    cost nothing (their multipliers stay at zero), so all ``r`` rows go in at once.
 
     ``y_b`` (the box-bounded dual's multipliers of ``B``, if known) starts the dual where
     few rows are violated: a start at zero violates many, and each violated row enlarges
@@ -295,7 +299,7 @@ def relaxed_rows_dual(
     C, c = _stacked(B, nu, G, h)
     eq_tol = 1e-9 * max(1.0, float(np.max(np.abs(nu))))
     row_tol = 0.1 * TOLERANCES.row_tolerance(h)  # a tenth: the answer holds them with room
-    gamma = np.concatenate([np.where(top, np.inf, lexicographic_weights(B, w)),
+    gamma = np.concatenate([np.where(top, np.inf, lexicographic_weights(B, w, priorities)),
                             np.full(G.shape[0], np.inf)])  # fmt: skip
     tols = np.concatenate([np.where(top, 0.5 * tol, eq_tol), np.full(G.shape[0], row_tol)])
     hard = ~np.isfinite(gamma)

@@ -5,32 +5,25 @@ Without inequality rows this is QCAT's ``wls_alloc`` (Haerkegaard):
     min 1/2 [ (B u - nu)' V (B u - nu) + u' W u ]  s.t.  lo <= u <= hi,
 
 ``V = gamma * diag(priorities)**2``, solved by :func:`wls_active_set`.  With inequality
-rows ``G u <= h`` (e.g. collision barriers) :func:`prioritised_solve` keeps the rows hard
+rows ``G u <= h`` (e.g. collision barriers) :func:`relaxed_rows_solve` keeps the rows hard
 and the highest-priority equality rows exact when the box allows it, and meets the other
-rows in weighted least squares: "safety and the top-priority rows win".
+rows in weighted least squares: "safety and the top-priority rows win"; rows the box
+cannot meet give way by the least possible.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import osqp
 import scipy.sparse as sp
 
 from swarm_env.allocation.active_set import active_set, block, ratio_test, worst_multiplier
 from swarm_env.allocation.dual import lexicographic_weights, relaxed_rows_dual
-from swarm_env.allocation.lp import least_violation, min_residual_lp
-from swarm_env.allocation.osqp_problem import OSQP_INF, PRIMAL_INFEASIBLE, SOLVED
+from swarm_env.allocation.elastic import elastic_solve
 from swarm_env.allocation.pinv import residual
 from swarm_env.allocation.problem import TOLERANCES
 from swarm_env.allocation.result import AllocationResult
 
-_ACCEPTED = (
-    SOLVED,
-    osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
-    osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
-)
-
-__all__ = ["prioritised_solve", "relaxed_result", "relaxed_rows_solve", "wls_active_set"]
+__all__ = ["relaxed_result", "relaxed_rows_solve", "wls_active_set"]
 
 
 def wls_active_set(
@@ -126,170 +119,67 @@ def _augmented(
     return np.clip(x[:k], lo, hi), converged, it
 
 
-def prioritised_solve(
-    B: np.ndarray,
-    nu: np.ndarray,
-    w: np.ndarray,
-    v: np.ndarray,
-    priorities: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    G: np.ndarray,
-    h: np.ndarray,
-    tol: float,
-    row_tol: float,
-) -> tuple[np.ndarray, int, float] | None:
-    """Best bounded answer when ``B u = nu`` conflicts with the box or the rows.
-
-    1. The rows are made satisfiable: if no ``u`` in the box meets every row, they are
-       relaxed by the least uniform amount ``t`` that allows it (an LP).
-    2. The rows with the highest priority are kept exact if the box and the rows allow
-       it (an LP decides); the others are met in weighted least squares.
-    3. Otherwise every row of ``B u = nu`` is met in weighted least squares.
-    The rows (relaxed by ``t``) and the box always hold.
-
-    Returns
-    -------
-    (u, iterations, converged), or None when HiGHS failed; ``converged`` is the
-    active-set method's own flag (False: the iteration limit was hit).
-    """
-    iters = 0
-    lv = least_violation(G, h, lo, hi)
-    if lv is None:
-        return None
-    t, u_rows, nit = lv
-    iters += nit
-    h_eff = h + t if t > row_tol else h
-    top = priorities >= priorities.max()
-    if not top.all():
-        lp = min_residual_lp(B[top], nu[top], lo, hi, G, h_eff)
-        if lp is not None:
-            iters += lp[2]
-            if lp[0] <= tol:
-                u, converged, it = _augmented(B, nu, w, v, top, lo, hi, G, h_eff, lp[1])
-                return u, iters + it, converged
-    none = np.zeros(B.shape[0], dtype=bool)
-    u, converged, it = _augmented(B, nu, w, v, none, lo, hi, G, h_eff, u_rows)
-    return u, iters + it, converged
-
-
 def relaxed_rows_solve(
     B: np.ndarray,
     nu: np.ndarray,
     w: np.ndarray,
-    v: np.ndarray,
     priorities: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
-    G: np.ndarray,
+    G,
     h: np.ndarray,
-    tol: float | None = None,
+    tol: float,
     y_b: np.ndarray | None = None,
-) -> tuple[np.ndarray, int] | None:
-    """The relaxed allocation with hard rows ``G u <= h`` by OSQP, in the stated order.
+    *,
+    dual: bool = True,
+    exact: bool = False,
+) -> tuple[np.ndarray, int, bool]:
+    """The relaxed allocation with hard rows ``G u <= h``, in the stated order.
 
-    ``min 1/2 [u' W u + s' V s]`` s.t. ``B_soft u - s = nu_soft``, ``B_hard u = nu_hard``,
-    (``V``: :data:`~.dual.LEXICOGRAPHIC_WEIGHT` times the priorities squared, relative),
-    box, ``G u <= h``: first with the highest-priority rows hard (by default the center
-    exact, temperature and potential in least squares), and if that is infeasible with every
-    row of ``B u = nu`` soft; if even the box and the rows alone are infeasible, the rows
-    get slacks ``t >= 0`` 10^6 times heavier than any row of ``B u = nu`` (they give way
-    by the least the box allows). One sparse QP a try, set up per call (the rows change
-    every call); the objective is divided by ``max(v)`` and the answer polished. With
-    ``tol`` (the tolerance on ``B u = nu``), the first try by the dual first
-    (:func:`~.dual.relaxed_rows_dual`); OSQP solves the others.
+    The rows first, then the top-priority rows of ``B`` (the center), then the others in
+    least squares (weights :func:`~.dual.lexicographic_weights`), then the effort:
+
+    1. (``dual``, dense rows) the center and the rows hard, temperature and potential
+       soft, by the dual (:func:`~.dual.relaxed_rows_dual`): a few Newton steps when it
+       settles;
+    2. otherwise one elastic QP (:func:`~.elastic.elastic_solve`, an interior-point
+       method) with the rows and the center as exact penalties: they hold exactly where
+       the box allows, and where it does not the largest excess of a row is the least
+       possible, then their sum.
+    With dense rows (a small swarm) the answer is polished by the exact active-set method
+    on the structure found (the center at the residual it reached, the rows relaxed by
+    their excess), so that the rows hold to rounding.
+
+    ``exact`` (sparse rows): every row of ``B u = nu`` an exact penalty too, so that the
+    answer meets ``B u = nu`` whenever the rows allow (:func:`~.elastic.elastic_solve`).
 
     Returns
     -------
-    (u, iterations), or None when OSQP found no finite answer. An inaccurate or
-    iteration-capped answer is returned: the caller measures its residual and rows.
+    (u, iterations, converged)
     """
     top = priorities >= priorities.max()
-    tries = [(top, False), (np.zeros_like(top), False), (np.zeros_like(top), True)]
+    weights = lexicographic_weights(B, w, priorities)
     iters = 0
-    if tol is not None:
+    dense = not sp.issparse(G)
+    if dual and dense:  # sparse rows (a large swarm): the dual's Newton systems grow with
+        # the rows it holds, the interior-point method's factorisations stay sparse
         found = relaxed_rows_dual(B, nu, w, priorities, lo, hi, G, h, tol, y_b)
         if found is not None and found[0] is not None:
-            if sp.issparse(G):
-                return found[0], found[2]
-            # dense (a small swarm): the exact active-set answer from the dual's, whose
-            # rows then hold to rounding rather than to the dual's tolerance
-            u, ok, it = _augmented(B, nu, w, lexicographic_weights(B, w), top, lo, hi, G, h,
-                                   found[0])  # fmt: skip
-            return (u if ok else found[0]), found[2] + it
-        if found is not None:  # the first try proved infeasible by the dual
-            iters, tries = found[2], tries[1:]
-    for hard in tries:
-        if hard[0].all():
-            continue
-        found = _relaxed_qp(B, nu, w, v, lo, hi, G, h, *hard)
-        if found is None:
-            continue
-        iters += found[1]
-        if found[2] in PRIMAL_INFEASIBLE and not hard[1]:
-            if not hard[0].any():
-                # OSQP says the box and the rows alone cannot hold: the exact LP of the
-                # caller's prioritised_solve decides that, not ADMM's detection
-                return None
-            continue
-        if found[2] not in _ACCEPTED:
-            return None
-        u = np.clip(found[0][: B.shape[1]], lo, hi)
-        if not hard[1] and np.max(G @ u - h) > 1e-6 * max(1.0, float(np.max(np.abs(h)))):
-            return None  # an inexact answer that leaves hard rows short: the exact path
-        return u, iters
-    return None
-
-
-def _relaxed_qp(B, nu, w, v, lo, hi, G, h, hard, soft_rows):
-    """One try of :func:`relaxed_rows_solve` (``hard``: rows of B met exactly)."""
-    m, k = B.shape
-    r = G.shape[0]
-    soft = ~hard
-    s = int(soft.sum())
-    # The soft rows need only outweigh the effort (LEXICOGRAPHIC_WEIGHT), by priority
-    # among themselves (v's ratios, priorities squared): a narrow weight range (10^2 to
-    # 10^4 of the effort, not v's 10^6 to 10^8), so OSQP converges and its polish finds
-    # the active set, and the rows hold to rounding.
-    vs = lexicographic_weights(B, w)[soft] * (v[soft] / v.min())
-    top = float(vs.max())
-    Bs, Bh, Gs = sp.csr_matrix(B[soft]), sp.csr_matrix(B[hard]), sp.csr_matrix(G)
-    weights = [w / top, vs / top]
-    blocks = [[Bs, -sp.identity(s)], [sp.identity(k), None], [Gs, None]]
-    lower = [nu[soft], np.maximum(lo, -OSQP_INF), np.full(r, -OSQP_INF)]
-    upper = [nu[soft], np.minimum(hi, OSQP_INF), np.minimum(h, OSQP_INF)]
-    if hard.any():
-        blocks.append([Bh, None])
-        lower.append(nu[hard])
-        upper.append(nu[hard])
-    if soft_rows:
-        weights.append(np.full(r, 1e6))
-        for row in blocks:
-            row.append(None)
-        blocks[2][-1] = -sp.identity(r)
-        blocks.append([None, None, sp.identity(r)])
-        lower.append(np.zeros(r))
-        upper.append(np.full(r, OSQP_INF))
-    return _solve_sparse(
-        np.concatenate(weights), blocks, np.concatenate(lower), np.concatenate(upper)
-    )
-
-
-def _solve_sparse(weights, blocks, lower, upper):
-    """OSQP on ``min 1/2 x' diag(weights) x`` s.t. ``lower <= A x <= upper``; ``A`` from
-    ``blocks`` (``scipy.sparse.bmat``). Returns ``(x, iterations, status)`` or None."""
-    A = sp.bmat(blocks, format="csc")
-    solver = osqp.OSQP()
-    solver.setup(
-        sp.diags(weights, format="csc"), np.zeros(weights.size), A, lower, upper,
-        verbose=False, eps_abs=1e-6, eps_rel=1e-6, polishing=True, polish_refine_iter=5,
-        max_iter=2000,
-    )  # fmt: skip
-    res = solver.solve(raise_error=False)
-    x = np.asarray(res.x, dtype=float)
-    if not np.isfinite(x).all():
-        return None
-    return x, int(res.info.iter), res.info.status_val
+            if not dense:
+                return found[0], found[2], True
+            u, ok, it = _augmented(B, nu, w, weights, top, lo, hi, G, h, found[0])
+            return (u if ok else found[0]), found[2] + it, True
+        if found is not None:
+            iters = found[2]
+    sol = elastic_solve(B, nu, w, priorities, lo, hi, G, h, tol=tol, exact=exact)
+    iters += sol.iterations
+    if not dense or top.all():
+        return sol.u, iters, sol.converged
+    # the center where it got to, the rows where they got to: the exact optimum there
+    target = np.where(top, B @ sol.u, nu)
+    target[top] = np.where(np.abs(target - nu)[top] <= tol, nu[top], target[top])
+    u, ok, it = _augmented(B, target, w, weights, top, lo, hi, G, h + sol.row_excess, sol.u)
+    return (u if ok else sol.u), iters + it, sol.converged or ok
 
 
 def relaxed_result(B, nu, u, tol, iters, rows, box_ok) -> AllocationResult:

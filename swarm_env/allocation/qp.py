@@ -17,12 +17,7 @@ from swarm_env.allocation.checks import (
     replace_violation,
 )
 from swarm_env.allocation.dual import dual_solve, relaxed_solve, rows_dual
-from swarm_env.allocation.fallback import (
-    prioritised_solve,
-    relaxed_result,
-    relaxed_rows_solve,
-    wls_active_set,
-)
+from swarm_env.allocation.fallback import relaxed_result, relaxed_rows_solve, wls_active_set
 from swarm_env.allocation.lp import farkas_residual_bound, min_residual_lp
 from swarm_env.allocation.osqp_problem import PRIMAL_INFEASIBLE, SOLVED, OsqpProblem
 from swarm_env.allocation.pinv import pinv_solve, residual, tolerance, within
@@ -67,9 +62,9 @@ class QPAllocator:
        near the feasibility boundary HiGHS LPs and the exact active-set method decide,
        OSQP's infeasibility certificates are re-checked exactly (Farkas).
     5. No ``u`` meets ``B u = nu`` within the box (and rows): the box and the rows stay
-       hard and ``B u = nu`` is met in weighted least squares by priority (QCAT's
-       ``wls_alloc``, ``min gamma |W_v (B u - nu)|^2 + u' W u``; temperature and
-       potential first, then the center; the top rows exact where the box allows),
+       hard and ``B u = nu`` gives way by priority (the center exact where the box and
+       the rows allow, temperature and potential in least squares under it; rows the
+       box cannot meet give way by the least possible: :mod:`.fallback`),
        status ``"overridden"`` when the box alone would have allowed ``B u = nu`` (the
        rows overrode it), else ``"infeasible"``; ``shortfall`` says which rows gave way
        and by how much.
@@ -252,6 +247,8 @@ class QPAllocator:
                     violated = rows[0] @ sol.u > rows[1] + p.row_tol
                     if not violated.any():
                         return replace_violation(self._dual_answer(p, sol), rows)
+                    if sp.issparse(rows[0]):
+                        return self._elastic(p)
                     found = self._rows_dual(p)
                     return found if found is not None else self._generate(p, violated, box_ok=True)
             return self._generate(p, violated)
@@ -344,6 +341,21 @@ class QPAllocator:
         r, viol = p.residual(sol.u), p.violation(sol.u)
         ok = r <= p.tol and viol <= p.row_tol
         return AllocationResult(sol.u, "optimal", r, sol.iterations, "dual", ok, viol)
+
+    def _elastic(self, p: AllocationProblem) -> AllocationResult:
+        """A large swarm's QP with rows (sparse; the box alone allows ``B u = nu``): one
+        elastic QP settles it, the optimum when the rows allow ``B u = nu`` (its active
+        set's exact answer, the next warm start), else the relaxed answer."""
+        args = (p.B, p.nu, self.weights, self.priorities, p.lo, p.hi, *p.rows, p.tol)
+        u, iters, converged = relaxed_rows_solve(*args, dual=False, exact=True)
+        r, viol = p.residual(u), p.violation(u)
+        if r > p.tol or viol > p.row_tol:  # the rows override B u = nu: least squares
+            return self._fallback(p, iters, box_ok=True)
+        exact = self._identified(p, u)
+        if exact is not None:
+            return self._optimal(p, *exact[:2], iters, "elastic", exact[2])
+        self._ws = None
+        return AllocationResult(u, "optimal", r, iters, "elastic", converged, viol)
 
     def _dual(self, p: AllocationProblem) -> AllocationResult | None:
         """The box-bounded QP (no rows) by its dual: the optimum, the fallback when the
@@ -565,17 +577,11 @@ class QPAllocator:
                 return relaxed_result(B, nu, np.clip(u, lo, hi), tol, iters + it, None, False)
             self._fb_y = None
         else:
-            G, h = rows
-            out = relaxed_rows_solve(
-                B, nu, w, v, pri, lo, hi, G, h, tol if self.dual else None, self._y
+            u, it, converged = relaxed_rows_solve(
+                B, nu, w, pri, lo, hi, *rows, tol, self._y, dual=self.dual
             )
-            if out is not None:
-                out = (*out, True)
-            else:
-                out = prioritised_solve(B, nu, w, v, pri, lo, hi, dense(G), h, tol, p.row_tol)
-            if out is not None:
-                result = relaxed_result(B, nu, out[0], tol, iters + out[1], rows, box_ok)
-                return result if out[2] else replace_status(result, "solver_inaccurate")
+            result = relaxed_result(B, nu, u, tol, iters + it, rows, box_ok)
+            return result if converged else replace_status(result, "solver_inaccurate")
         # Warm start from the previous fallback answer: in a saturated stretch of a
         # rollout the active bounds barely change, so a few iterations suffice.
         u0 = p.start if self._fb_u is None else self._fb_u

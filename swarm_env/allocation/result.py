@@ -56,8 +56,10 @@ class AllocationResult:
         fast path), ``"working_set"`` (the previous call's active set, solved exactly
         and verified by the KKT conditions), ``"osqp"`` (OSQP identified the active
         set; the answer is that set's exact solution), ``"active_set"`` (exact
-        active-set refinement near the feasibility boundary), ``"wls"`` (bounded
-        weighted least-squares fallback) or ``"clip"`` (clipped pinv, last resort
+        active-set refinement near the feasibility boundary), ``"dual"`` (the
+        projected Newton dual), ``"elastic"`` (the elastic QP by the interior-point
+        method: the rows of a large swarm), ``"wls"`` (the relaxed answer when
+        ``B u = nu`` cannot hold) or ``"clip"`` (clipped pinv, last resort
         when every solver failed).
     feasible : bool
         True when ``residual`` is within the tolerance (``B u = nu`` holds), the bounds

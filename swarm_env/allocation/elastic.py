@@ -1,0 +1,202 @@
+"""The relaxed allocation as one elastic QP, by an interior-point method (PIQP).
+
+When ``B u = nu``, the box and the hard rows ``G u <= h`` cannot all hold, the order is:
+the rows first, then the top-priority rows of ``B`` (by default the center), then the
+others (temperature, potential) in least squares, then the effort. Stated as one convex
+QP with *exact penalties* (Fletcher's elastic mode):
+
+    min  1/2 u' W u  +  1/2 sum_soft g_i r_i^2  +  rho_top sum_top |r_i|  +  rho_rows sum_j t_j
+    s.t. r = D (B u - nu),   G u - t <= h,   t >= 0,   lo <= u <= hi,
+
+``D`` scaling each row of ``B`` to unit norm. An L1 penalty is exact: once its weight
+exceeds the multiplier the constraint would have as a hard one, the penalised problem's
+answer meets the constraint exactly whenever it can be met. So the rows hold exactly
+when the box allows them, and where it does not the *sum* of their violations is the
+least possible (the pairs that cannot brake give way, the others hold: a uniform
+relaxation of every row would loosen rows that could hold); the top rows likewise under
+them. The weights are set from the problem's own scale (:func:`gradient_bound`),
+two orders of magnitude apart per level.
+
+A problem with every constraint elastic always has an interior: the interior-point
+method converges in a few tens of iterations whatever the degeneracy of the hard
+problem, and in time that grows with the nonzeros, not with the number of rows that
+change between active and inactive (the primal active-set method it replaces took one
+iteration per change: 700 iterations at 100 members). Below :data:`DENSE_BELOW`
+variables its answer is polished by the exact active-set method on the structure it
+identified, so that small swarms' rows hold to rounding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import piqp
+import scipy.sparse as sp
+
+from swarm_env.allocation.dual import lexicographic_weights
+
+__all__ = ["ElasticSolution", "elastic_solve", "gradient_bound"]
+
+#: Ratio between consecutive levels of the exact penalties (rows over top rows over the
+#: soft rows' largest gradient).
+LEVEL_RATIO = 1e2
+#: The largest excess's weight over the sum's, per row (relaxed answers).
+TAU_WEIGHT = 10.0
+_EPS = (1e-9, 1e-10)
+
+
+@dataclass(frozen=True)
+class ElasticSolution:
+    """Outcome of :func:`elastic_solve`.
+
+    Attributes
+    ----------
+    u : (k,) array
+        The forces, within the box.
+    row_excess : (r,) array
+        How far each hard row gave way (``max(G u - h, 0)``, zero where it held).
+    top_exact : bool
+        Whether the top-priority rows of ``B u = nu`` held (within ``tol``).
+    status : str
+        PIQP's status name (``"PIQP_SOLVED"`` when converged).
+    iterations : int
+    """
+
+    u: np.ndarray
+    row_excess: np.ndarray
+    top_exact: bool
+    status: str
+    iterations: int
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "PIQP_SOLVED"
+
+
+def gradient_bound(nun: np.ndarray, w: np.ndarray, soft_w: np.ndarray, reach: float) -> float:
+    """The scale of the smooth part's gradient: the effort's ``max(w) reach`` (``reach``:
+    the box's largest component) plus each soft row's ``g_i |nu_i|`` (``nun``: ``nu`` per
+    unit-norm row of ``B``), its gradient at ``u = 0``. The exact penalties are
+    :data:`LEVEL_RATIO` times this scale, each level above :data:`LEVEL_RATIO` times the
+    one below. (A bound over the whole box, ``|nu_i| + |B_i|_1 reach`` a row, is ``sqrt k``
+    times larger and costs the interior-point method its duality-gap test.)
+    """
+    return max(float(w.max()) * reach + float(np.sum(soft_w * np.abs(nun))), 1.0)
+
+
+def elastic_solve(
+    B: np.ndarray,
+    nu: np.ndarray,
+    w: np.ndarray,
+    priorities: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    G=None,
+    h: np.ndarray | None = None,
+    *,
+    tol: float,
+    start: np.ndarray | None = None,
+    exact: bool = False,
+) -> ElasticSolution:
+    """The relaxed allocation in the stated order (module docstring), one PIQP solve.
+
+    Parameters
+    ----------
+    B : (m, k) array
+    nu : (m,) array
+    w : (k,) array
+        Positive effort weights.
+    priorities : (m,) array
+        The rows with the largest priority are the top rows (L1, exact when the box and
+        the rows allow); the others are met in least squares with weights
+        ``SOFT_WEIGHT * max(w) * (priority / smallest soft priority)^2``. All equal: every
+        row in least squares.
+    lo, hi : (k,) arrays
+        The box (finite).
+    G, h : (r, k) array or sparse matrix and (r,) array, optional
+        Hard rows ``G u <= h`` (unit-norm rows).
+    tol : float
+        Tolerance on ``B u = nu`` (absolute, as :func:`~.pinv.tolerance`).
+    start : (k,) array, optional
+        Used for the box's scale where the box is unbounded.
+    exact : bool, optional
+        Every row of ``B u = nu`` as an exact penalty too (the top rows a level above the
+        others), so that ``B u = nu`` holds whenever the box and the rows allow it; the
+        least squares then only share what the L1 level leaves undecided. Without it the
+        rows below the top are met in least squares only (never exactly: the answer
+        when ``B u = nu`` is known not to hold).
+    """
+    m, k = B.shape
+    r = 0 if G is None else G.shape[0]
+    norms = np.sqrt(np.einsum("ij,ij->i", B, B))
+    norms = np.where(norms > 0, norms, 1.0)
+    Bn, nun = B / norms[:, None], nu / norms
+    top = priorities >= priorities.max()
+    if top.all():
+        top = np.zeros(m, dtype=bool)
+    # the soft rows' weights of the dual's relaxed paths, per unit-norm row: a unit step of
+    # u along a row moves its scaled residual by one, whatever the row's units (the
+    # weights on B u - nu itself would span the rows' squared norms, 1 to 10^4 and more,
+    # and the penalties above them with it)
+    soft_w = np.where(top, 0.0, lexicographic_weights(B, w, priorities))
+    bounds = np.concatenate([np.abs(lo[np.isfinite(lo)]), np.abs(hi[np.isfinite(hi)])])
+    if start is not None:
+        bounds = np.concatenate([bounds, np.abs(start)])
+    reach = float(bounds.max()) if bounds.size else 1.0
+    grad = gradient_bound(nun, w, soft_w, reach)
+    l1 = np.ones(m, dtype=bool) if exact else top  # the rows of B with an exact penalty
+    l1_w = grad * LEVEL_RATIO ** np.where(top, 2 if exact else 1, 1)
+    rho_rows = LEVEL_RATIO * float(l1_w.max())
+    nt = int(l1.sum())
+    # x = [u (k), s (m: scaled residuals), e (nt: |s| on the L1 level), t (r: each row's
+    # excess), tau (the largest excess; relaxed answers only)]. The rows' cost sum t keeps
+    # every row that can hold exact; tau, TAU_WEIGHT r times heavier, puts the largest
+    # excess first: no row gives way by more than it must.
+    nr = r + (1 if r and not exact else 0)
+    sizes = (k, m, nt, nr)
+    P = sp.diags(np.concatenate([w, soft_w, np.zeros(nt + nr)]), format="csc")
+    c = np.concatenate([np.zeros(k + m), l1_w[l1], np.full(r, rho_rows),
+                        np.full(nr - r, rho_rows * TAU_WEIGHT * r)])  # fmt: skip
+    A = _blocks([[sp.csr_matrix(Bn), -sp.identity(m)]], sizes, [m])
+    sel = sp.csr_matrix((np.ones(nt), (np.arange(nt), np.flatnonzero(l1))), shape=(nt, m))
+    rows = [[None, sel, -sp.identity(nt)], [None, -sel, -sp.identity(nt)]]  # |s_top| <= e
+    heights, upper = [nt, nt], [np.zeros(nt), np.zeros(nt)]
+    if r:
+        excess = sp.hstack([sp.identity(r), sp.csr_matrix((r, nr - r))])
+        rows.append([sp.csr_matrix(G), None, None, -excess])  # G u - t <= h
+        heights.append(r)
+        upper.append(np.asarray(h, dtype=float))
+        if nr > r:  # t <= tau
+            rows.append([None, None, None, sp.hstack([sp.identity(r), -np.ones((r, 1))])])
+            heights.append(r)
+            upper.append(np.zeros(r))
+    Gi = _blocks(rows, sizes, heights)
+    x_l = np.concatenate([lo, np.full(m + nt, -np.inf), np.zeros(nr)])
+    x_u = np.concatenate([hi, np.full(m + nt + nr, np.inf)])
+    solver = piqp.SparseSolver()
+    settings = solver.settings
+    settings.verbose = False
+    settings.eps_abs, settings.eps_rel = _EPS
+    settings.max_iter = 200
+    solver.setup(P, c, A, nun, Gi, None, np.concatenate(upper), x_l, x_u)
+    status = solver.solve()
+    x = np.asarray(solver.result.x, dtype=float)
+    if x.shape != (sum(sizes),) or not np.isfinite(x).all():
+        u = np.clip(np.zeros(k) if start is None else start, lo, hi)
+    else:
+        u = np.clip(x[:k], lo, hi)
+    excess = np.zeros(0) if r == 0 else np.maximum(G @ u - h, 0.0)
+    top_exact = bool(np.all(np.abs(B[top] @ u - nu[top]) <= tol)) if top.any() else False
+    return ElasticSolution(u, excess, top_exact, status.name, int(solver.result.info.iter))
+
+
+def _blocks(rows: list[list], widths: tuple[int, ...], heights: list[int]) -> sp.csc_matrix:
+    """``scipy.sparse.bmat`` with the block sizes given (``None``: zeros; a short row is
+    padded with zeros)."""
+    out = []
+    for row, height in zip(rows, heights, strict=True):
+        cells = list(row) + [None] * (len(widths) - len(row))
+        out.append([sp.csr_matrix((height, width)) if b is None else sp.csr_matrix(b)
+                    for b, width in zip(cells, widths, strict=True)])  # fmt: skip
+    return sp.bmat(out, format="csc")
