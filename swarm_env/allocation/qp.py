@@ -57,10 +57,10 @@ class QPAllocator:
     3. The box alone by its dual (:mod:`.dual`: a projected Newton method in ``m``
        multipliers, warm-started): its optimum is the answer when it meets every row;
        a dual value above every primal value in the box proves the box infeasible.
-    4. Otherwise OSQP (``A = [B; I; G]``, rows normalised, set up once) identifies the
-       active set and that set is solved exactly and verified (method ``"osqp"``);
-       near the feasibility boundary HiGHS LPs and the exact active-set method decide,
-       OSQP's infeasibility certificates are re-checked exactly (Farkas).
+    4. With sparse rows (a large swarm) one elastic QP (:mod:`.elastic`) settles the
+       rest. Otherwise OSQP (``A = [B; I; G]``, rows normalised) identifies the active
+       set, solved exactly and verified (``"osqp"``); near the feasibility boundary
+       HiGHS LPs and the exact active-set method decide.
     5. No ``u`` meets ``B u = nu`` within the box (and rows): the box and the rows stay
        hard and ``B u = nu`` gives way by priority (the center exact where the box and
        the rows allow, temperature and potential in least squares under it; rows the
@@ -99,8 +99,7 @@ class QPAllocator:
     and row tolerances and the active-set iteration limits of every step are
     :data:`~swarm_env.allocation.problem.TOLERANCES`.
     OSQP problems are set up at the first call that needs one (one per number of row
-    slots, a power of two). Copies and pickles drop them (rebuilt when needed); answers
-    are exact solutions of their active set, so a copy returns the same forces.
+    slots, a power of two); copies and pickles drop them (rebuilt when needed).
     """
 
     def __init__(
@@ -316,8 +315,7 @@ class QPAllocator:
 
     def _dual_answer(self, p: AllocationProblem, sol) -> AllocationResult:
         """The box-bounded optimum from a converged dual: its active set's exact solution
-        when that passes the KKT check, else ``u(y)`` (KKT by construction, ``B u = nu``
-        to tol)."""
+        if that passes the KKT check, else ``u(y)`` (``B u = nu`` to tol)."""
         box = p.without_rows()
         z = (p.B.T @ sol.y) / self.weights
         exact = self._exact(box, z <= p.lo, z >= p.hi, None)
@@ -343,9 +341,8 @@ class QPAllocator:
         return AllocationResult(sol.u, "optimal", r, sol.iterations, "dual", ok, viol)
 
     def _elastic(self, p: AllocationProblem) -> AllocationResult:
-        """A large swarm's QP with rows (sparse; the box alone allows ``B u = nu``): one
-        elastic QP settles it, the optimum when the rows allow ``B u = nu`` (its active
-        set's exact answer, the next warm start), else the relaxed answer."""
+        """Sparse rows, the box alone allowing ``B u = nu``: one elastic QP settles it (its
+        active set's exact answer is the next warm start), else the relaxed answer."""
         args = (p.B, p.nu, self.weights, self.priorities, p.lo, p.hi, *p.rows, p.tol)
         u, iters, converged = relaxed_rows_solve(*args, dual=False, exact=True)
         r, viol = p.residual(u), p.violation(u)
