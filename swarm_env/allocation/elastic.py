@@ -5,25 +5,28 @@ the rows first, then the top-priority rows of ``B`` (by default the center), the
 others (temperature, potential) in least squares, then the effort. Stated as one convex
 QP with *exact penalties* (Fletcher's elastic mode):
 
-    min  1/2 u' W u  +  1/2 sum_soft g_i r_i^2  +  rho_top sum_top |r_i|  +  rho_rows sum_j t_j
-    s.t. r = D (B u - nu),   G u - t <= h,   t >= 0,   lo <= u <= hi,
+    min  1/2 u' W u + 1/2 sum_soft g_i s_i^2 + rho_top sum_top |s_i|
+         + rho_rows (sum_j t_j + TAU_WEIGHT r tau)
+    s.t. s = D (B u - nu),  G u - t <= h,  0 <= t <= tau,  lo <= u <= hi,
 
 ``D`` scaling each row of ``B`` to unit norm. An L1 penalty is exact: once its weight
 exceeds the multiplier the constraint would have as a hard one, the penalised problem's
 answer meets the constraint exactly whenever it can be met. So the rows hold exactly
-when the box allows them, and where it does not the *sum* of their violations is the
-least possible (the pairs that cannot brake give way, the others hold: a uniform
-relaxation of every row would loosen rows that could hold); the top rows likewise under
-them. The weights are set from the problem's own scale (:func:`gradient_bound`),
-two orders of magnitude apart per level.
+when the box allows them; where it does not, the largest excess ``tau`` is the least
+possible (within a percent: its weight is finite) and every other row holds as far as
+it can (the pairs that cannot brake give way, the others hold: a uniform relaxation of
+every row would loosen rows that could hold); the top rows likewise under them. With
+``exact=True`` every row of ``B`` gets an exact penalty (the top rows a level above the
+others), so the answer meets ``B u = nu`` whenever the box and the rows allow: the QP
+with hard rows, solved without first deciding whether it is feasible. The weights come
+from the problem's own scale (:func:`gradient_bound`), :data:`LEVEL_RATIO` apart per
+level.
 
 A problem with every constraint elastic always has an interior: the interior-point
 method converges in a few tens of iterations whatever the degeneracy of the hard
-problem, and in time that grows with the nonzeros, not with the number of rows that
-change between active and inactive (the primal active-set method it replaces took one
-iteration per change: 700 iterations at 100 members). Below :data:`DENSE_BELOW`
-variables its answer is polished by the exact active-set method on the structure it
-identified, so that small swarms' rows hold to rounding.
+problem, in time that grows with the nonzeros, not with the number of constraints that
+enter or leave the active set (the primal active-set method it replaces took one
+iteration per change: 700 iterations at 100 members).
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ __all__ = ["ElasticSolution", "elastic_solve", "gradient_bound"]
 LEVEL_RATIO = 1e2
 #: The largest excess's weight over the sum's, per row (relaxed answers).
 TAU_WEIGHT = 10.0
+#: PIQP's absolute and relative tolerances.
 _EPS = (1e-9, 1e-10)
 
 
@@ -98,6 +102,7 @@ def elastic_solve(
     tol: float,
     start: np.ndarray | None = None,
     exact: bool = False,
+    top_exact: bool = True,
 ) -> ElasticSolution:
     """The relaxed allocation in the stated order (module docstring), one PIQP solve.
 
@@ -126,6 +131,12 @@ def elastic_solve(
         least squares then only share what the L1 level leaves undecided. Without it the
         rows below the top are met in least squares only (never exactly: the answer
         when ``B u = nu`` is known not to hold).
+    top_exact : bool, optional
+        False: no exact level for the top rows either; every row of ``B`` in weighted
+        least squares, the top rows' weight ``(priority ratio)^2`` times the others'
+        (the answer when the top rows cannot hold: the center 100 times heavier than T
+        and J by default, as in QCAT's ``wls_alloc``, rather than T and J giving up all
+        to spare the center its last millimetre).
     """
     m, k = B.shape
     r = 0 if G is None else G.shape[0]
@@ -133,7 +144,7 @@ def elastic_solve(
     norms = np.where(norms > 0, norms, 1.0)
     Bn, nun = B / norms[:, None], nu / norms
     top = priorities >= priorities.max()
-    if top.all():
+    if top.all() or not top_exact:
         top = np.zeros(m, dtype=bool)
     # the soft rows' weights of the dual's relaxed paths, per unit-norm row: a unit step of
     # u along a row moves its scaled residual by one, whatever the row's units (the

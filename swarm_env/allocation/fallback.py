@@ -146,9 +146,11 @@ def relaxed_rows_solve(
        method) with the rows and the center as exact penalties: they hold exactly where
        the box allows, and where it does not the largest excess of a row is the least
        possible, then their sum.
-    With dense rows (a small swarm) the answer is polished by the exact active-set method
-    on the structure found (the center at the residual it reached, the rows relaxed by
-    their excess), so that the rows hold to rounding.
+    When the center cannot hold either, every row of ``B`` is met in weighted least squares
+    (the center 100 times heavier than T and J by default), the rows still first. With
+    dense rows (a small swarm) the answer is polished by the exact active-set method on
+    the structure found (the rows relaxed by their excess), so that the rows hold to
+    rounding.
 
     ``exact`` (sparse rows): every row of ``B u = nu`` an exact penalty too, so that the
     answer meets ``B u = nu`` whenever the rows allow (:func:`~.elastic.elastic_solve`).
@@ -173,12 +175,17 @@ def relaxed_rows_solve(
             iters = found[2]
     sol = elastic_solve(B, nu, w, priorities, lo, hi, G, h, tol=tol, exact=exact)
     iters += sol.iterations
+    hard = top
+    if not exact and not top.all() and not sol.top_exact:
+        # the center out of reach too: every row of B in weighted least squares, the
+        # center 100 times heavier than T and J (the priorities squared), under the rows
+        sol = elastic_solve(B, nu, w, priorities, lo, hi, G, h, tol=tol, top_exact=False)
+        iters += sol.iterations
+        hard = np.zeros_like(top)
     if not dense or top.all():
         return sol.u, iters, sol.converged
-    # the center where it got to, the rows where they got to: the exact optimum there
-    target = np.where(top, B @ sol.u, nu)
-    target[top] = np.where(np.abs(target - nu)[top] <= tol, nu[top], target[top])
-    u, ok, it = _augmented(B, target, w, weights, top, lo, hi, G, h + sol.row_excess, sol.u)
+    # the exact optimum on the structure found: the rows relaxed by their excess
+    u, ok, it = _augmented(B, nu, w, weights, hard, lo, hi, G, h + sol.row_excess, sol.u)
     return (u if ok else sol.u), iters + it, sol.converged or ok
 
 
