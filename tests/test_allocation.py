@@ -681,8 +681,11 @@ def test_rows_win_and_top_priority_rows_stay_exact() -> None:
     assert float(G[0] @ res.u) <= h[0] + 1e-9  # the row holds
     err = B @ res.u - nu
     assert np.max(np.abs(err[:N])) <= 1e-6  # the centre rows exact
-    assert err[N] == pytest.approx(-0.5, abs=1e-6)  # the temperature took the shortfall
-    assert abs(err[N + 1]) <= 0.5 * 0.01  # the potential in least squares under them
+    # the temperature took the shortfall; the potential in least squares under them
+    assert err[N] == pytest.approx(-0.5, abs=1e-6)
+    from test_relaxation import assert_least_squares_under
+
+    assert_least_squares_under(B, nu, res.u, -b, b, G, h)
     np.testing.assert_allclose(res.shortfall, err, atol=1e-12)
 
 

@@ -11,6 +11,30 @@ import pytest
 from swarm_env.allocation import QPAllocator, min_feasible_bound
 
 
+def assert_least_squares_under(B, nu, u, lo, hi, G=None, h=None, rtol=1e-6):
+    """KKT of ``min 1/2 [u'u + sum_i g_i (B_i u - nu_i)^2]`` over the T and J rows (``g``:
+    the lexicographic weights) s.t. the center rows exact, the rows ``G u <= h`` and the
+    box: on the free components the gradient is a combination of the center rows and
+    the held rows, the held rows' multipliers pushing the right way."""
+    from swarm_env.allocation.dual import lexicographic_weights
+    from swarm_env.allocation.result import default_priorities
+
+    k = B.shape[1]
+    g = lexicographic_weights(B, np.ones(k), default_priorities(B.shape[0]))[2:]
+    grad = u + B[2:].T @ (g * (B[2:] @ u - nu[2:]))
+    free = (u > np.broadcast_to(lo, k) + 1e-9) & (u < np.broadcast_to(hi, k) - 1e-9)
+    cons = [B[:2]]
+    held = np.zeros(0, dtype=bool)
+    if G is not None:
+        held = G @ u >= h - 1e-7
+        cons.append(G[held])
+    C = np.vstack(cons)[:, free]
+    mult = np.linalg.lstsq(C.T, -grad[free], rcond=None)[0]
+    scale = max(1.0, float(np.max(np.abs(grad))))
+    assert np.max(np.abs(grad[free] + C.T @ mult), initial=0.0) <= rtol * scale
+    assert np.all(mult[2:] >= -rtol * scale)  # rows u <= h push the gradient back
+
+
 def _problem(seed: int, k: int = 12):
     rng = np.random.default_rng(seed)
     B = rng.normal(size=(4, k))
@@ -46,9 +70,10 @@ def test_rows_that_conflict_with_b_u_nu_override_it_and_hold(seed):
     assert np.abs(res.u).max() <= bound + 1e-12
     assert np.abs(res.shortfall[:2]).max() <= 1e-6  # the center exact
     # T and J in least squares under it, against the effort (lexicographic weights): the
-    # temperature row gives way by what the row asks, the potential by a little at most
-    assert res.shortfall[2] == pytest.approx(-1.0, abs=0.02)
-    assert abs(res.shortfall[3]) <= 0.02
+    # KKT conditions of that problem hold, and the temperature row gives way by about
+    # what the row asks
+    assert_least_squares_under(B, nu, res.u, -bound, bound, G, h)
+    assert res.shortfall[2] == pytest.approx(-1.0, abs=0.1)
 
 
 def test_rows_the_box_cannot_meet_are_violated_by_the_least_amount():

@@ -35,7 +35,6 @@ __all__ = [
     "DualSolution",
     "dual_solve",
     "lexicographic_weights",
-    "relaxed_rows_dual",
     "relaxed_solve",
     "rows_dual",
 ]
@@ -213,10 +212,15 @@ def _gram(C, rows: np.ndarray, cols: np.ndarray, winv: np.ndarray) -> np.ndarray
 def lexicographic_weights(
     B: np.ndarray, w: np.ndarray, priorities: np.ndarray | None = None
 ) -> np.ndarray:
-    """The weights of the rows of ``B`` below the top priority when the top rows are held
-    exact: :data:`LEXICOGRAPHIC_WEIGHT` times the largest effort weight, times each row's
-    priority over the smallest, squared (all equal without ``priorities``)."""
-    base = np.full(B.shape[0], LEXICOGRAPHIC_WEIGHT * float(w.max()))
+    """The weights of the rows of ``B`` when they are met in least squares:
+    :data:`LEXICOGRAPHIC_WEIGHT` times the largest effort weight, times each row's
+    priority over the smallest, squared (all equal without ``priorities``), per unit-norm
+    row (divided by the row's squared norm): a unit step of ``u`` along a row moves its
+    residual by the row's norm, so the weight means the same whatever the row's units
+    (the temperature row's norm is the members' speed spread, the potential's their
+    spread: 1 to 100 and more apart)."""
+    norms = np.sqrt(np.einsum("ij,ij->i", B, B))
+    base = LEXICOGRAPHIC_WEIGHT * float(w.max()) / np.where(norms > 0, norms, 1.0) ** 2
     if priorities is None:
         return base
     return base * (priorities / priorities.min()) ** 2
@@ -261,61 +265,6 @@ def relaxed_solve(
     if sol.status == "converged":
         return sol.u, sol.y, sol.iterations
     return None
-
-
-def relaxed_rows_dual(
-    B: np.ndarray,
-    nu: np.ndarray,
-    w: np.ndarray,
-    priorities: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    G: np.ndarray,
-    h: np.ndarray,
-    tol: float,
-    y_b: np.ndarray | None = None,
-) -> tuple[np.ndarray | None, np.ndarray | None, int] | None:
-    """The first try of :func:`~.fallback.relaxed_rows_solve` by the dual: the rows and
-    the top-priority rows of ``B`` hard, the others weighted by
-    :data:`LEXICOGRAPHIC_WEIGHT` (well conditioned: the dual settles it in a few steps).
-    Whether the hard rows alone can hold is decided first, without the soft rows (whose
-    largest penalties would make the weak-duality bound loose). Rows that do not bind
-    cost nothing (their multipliers stay at zero), so all ``r`` rows go in at once.
-
-    ``y_b`` (the box-bounded dual's multipliers of ``B``, if known) starts the dual where
-    few rows are violated: a start at zero violates many, and each violated row enlarges
-    the Newton system.
-
-    Returns
-    -------
-    (u, y, iterations) when the first try converged; (None, None, iterations) when the
-    dual proved it infeasible (the caller goes on with the second try); None when it
-    did not settle or there is no first try (all rows of one priority).
-    """
-    m = B.shape[0]
-    top = priorities >= priorities.max()
-    if top.all():
-        return None
-    C, c = _stacked(B, nu, G, h)
-    eq_tol = 1e-9 * max(1.0, float(np.max(np.abs(nu))))
-    row_tol = 0.1 * TOLERANCES.row_tolerance(h)  # a tenth: the answer holds them with room
-    gamma = np.concatenate([np.where(top, np.inf, lexicographic_weights(B, w, priorities)),
-                            np.full(G.shape[0], np.inf)])  # fmt: skip
-    tols = np.concatenate([np.where(top, 0.5 * tol, eq_tol), np.full(G.shape[0], row_tol)])
-    hard = ~np.isfinite(gamma)
-    start = None if y_b is None else np.concatenate([y_b[top], np.zeros(G.shape[0])])
-    check = dual_solve(C[hard], c[hard], int(top.sum()), w, lo, hi, gamma[hard], start,
-                       tol=tols[hard])  # fmt: skip
-    if check.status == "infeasible":
-        return None, None, check.iterations
-    if check.status != "converged":
-        return None
-    start = np.zeros(C.shape[0])
-    start[hard] = check.y  # the soft rows' multipliers from zero
-    sol = dual_solve(C, c, m, w, lo, hi, gamma, start, tol=tols)
-    if sol.status != "converged":
-        return None
-    return sol.u, sol.y, check.iterations + sol.iterations
 
 
 def rows_dual(

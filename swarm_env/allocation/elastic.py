@@ -146,11 +146,8 @@ def elastic_solve(
     top = priorities >= priorities.max()
     if top.all() or not top_exact:
         top = np.zeros(m, dtype=bool)
-    # the soft rows' weights of the dual's relaxed paths, per unit-norm row: a unit step of
-    # u along a row moves its scaled residual by one, whatever the row's units (the
-    # weights on B u - nu itself would span the rows' squared norms, 1 to 10^4 and more,
-    # and the penalties above them with it)
-    soft_w = np.where(top, 0.0, lexicographic_weights(B, w, priorities))
+    # the soft rows' weights (per unit-norm row already), on the scaled residuals
+    soft_w = np.where(top, 0.0, lexicographic_weights(B, w, priorities) * norms**2)
     bounds = np.concatenate([np.abs(lo[np.isfinite(lo)]), np.abs(hi[np.isfinite(hi)])])
     if start is not None:
         bounds = np.concatenate([bounds, np.abs(start)])
@@ -169,20 +166,26 @@ def elastic_solve(
     P = sp.diags(np.concatenate([w, soft_w, np.zeros(nt + nr)]), format="csc")
     c = np.concatenate([np.zeros(k + m), l1_w[l1], np.full(r, rho_rows),
                         np.full(nr - r, rho_rows * TAU_WEIGHT * r)])  # fmt: skip
-    A = _blocks([[sp.csr_matrix(Bn), -sp.identity(m)]], sizes, [m])
-    sel = sp.csr_matrix((np.ones(nt), (np.arange(nt), np.flatnonzero(l1))), shape=(nt, m))
-    rows = [[None, sel, -sp.identity(nt)], [None, -sel, -sp.identity(nt)]]  # |s_top| <= e
-    heights, upper = [nt, nt], [np.zeros(nt), np.zeros(nt)]
+    n = sum(sizes)
+    s0, e0, t0 = k, k + m, k + m + nt  # where s, e and t start in x
+    # B_n u - s = nu_n
+    bi, bj = np.nonzero(Bn)
+    A = _coo([(bi, bj, Bn[bi, bj]), (np.arange(m), s0 + np.arange(m), -np.ones(m))], m, n)
+    # |s_l1| <= e: s - e <= 0 and -s - e <= 0, then G u - t <= h and t <= tau
+    idx, one = np.arange(nt), np.ones(nt)
+    parts = [(idx, s0 + np.flatnonzero(l1), one), (idx, e0 + idx, -one),
+             (nt + idx, s0 + np.flatnonzero(l1), -one), (nt + idx, e0 + idx, -one)]  # fmt: skip
+    upper = [np.zeros(2 * nt)]
     if r:
-        excess = sp.hstack([sp.identity(r), sp.csr_matrix((r, nr - r))])
-        rows.append([sp.csr_matrix(G), None, None, -excess])  # G u - t <= h
-        heights.append(r)
+        Gc = sp.coo_matrix(G)
+        rid, ones_r = np.arange(r), np.ones(r)
+        parts += [(2 * nt + Gc.row, Gc.col, Gc.data), (2 * nt + rid, t0 + rid, -ones_r)]
         upper.append(np.asarray(h, dtype=float))
-        if nr > r:  # t <= tau
-            rows.append([None, None, None, sp.hstack([sp.identity(r), -np.ones((r, 1))])])
-            heights.append(r)
+        if nr > r:
+            base = 2 * nt + r
+            parts += [(base + rid, t0 + rid, ones_r), (base + rid, np.full(r, t0 + r), -ones_r)]
             upper.append(np.zeros(r))
-    Gi = _blocks(rows, sizes, heights)
+    Gi = _coo(parts, 2 * nt + r + (nr - r) * r, n)
     x_l = np.concatenate([lo, np.full(m + nt, -np.inf), np.zeros(nr)])
     x_u = np.concatenate([hi, np.full(m + nt + nr, np.inf)])
     solver = piqp.SparseSolver()
@@ -202,12 +205,9 @@ def elastic_solve(
     return ElasticSolution(u, excess, top_exact, status.name, int(solver.result.info.iter))
 
 
-def _blocks(rows: list[list], widths: tuple[int, ...], heights: list[int]) -> sp.csc_matrix:
-    """``scipy.sparse.bmat`` with the block sizes given (``None``: zeros; a short row is
-    padded with zeros)."""
-    out = []
-    for row, height in zip(rows, heights, strict=True):
-        cells = list(row) + [None] * (len(widths) - len(row))
-        out.append([sp.csr_matrix((height, width)) if b is None else sp.csr_matrix(b)
-                    for b, width in zip(cells, widths, strict=True)])  # fmt: skip
-    return sp.bmat(out, format="csc")
+def _coo(parts: list[tuple], rows: int, cols: int) -> sp.csc_matrix:
+    """A CSC matrix from ``(row, col, value)`` triplets."""
+    i = np.concatenate([np.asarray(p[0]) for p in parts]) if parts else np.zeros(0, int)
+    j = np.concatenate([np.asarray(p[1]) for p in parts]) if parts else np.zeros(0, int)
+    v = np.concatenate([np.asarray(p[2], dtype=float) for p in parts]) if parts else np.zeros(0)
+    return sp.csc_matrix((v, (i, j)), shape=(rows, cols))

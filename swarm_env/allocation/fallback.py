@@ -14,10 +14,8 @@ cannot meet give way by the least possible.
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
-from swarm_env.allocation.active_set import active_set, block, ratio_test, worst_multiplier
-from swarm_env.allocation.dual import lexicographic_weights, relaxed_rows_dual
+from swarm_env.allocation.active_set import block, ratio_test, worst_multiplier
 from swarm_env.allocation.elastic import elastic_solve
 from swarm_env.allocation.pinv import residual
 from swarm_env.allocation.problem import TOLERANCES
@@ -85,40 +83,6 @@ def wls_active_set(
     return u, False, max_iter
 
 
-def _augmented(
-    B: np.ndarray,
-    nu: np.ndarray,
-    w: np.ndarray,
-    v: np.ndarray,
-    hard: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    G: np.ndarray,
-    h: np.ndarray,
-    u0: np.ndarray,
-) -> tuple[np.ndarray, bool, int]:
-    """``min 1/2 [u'Wu + r'V r]`` s.t. ``B_hard u = nu_hard``, ``B_soft u - r = nu_soft``,
-    box, ``G u <= h``, by the active-set method on ``x = (u, r)`` from ``u0``.
-
-    The residuals ``r`` of the soft rows are free variables with weights ``v``, so the
-    Hessian stays diagonal and the same exact active-set method applies.
-    """
-    m, k = B.shape
-    soft = ~hard
-    s = int(soft.sum())
-    E = np.zeros((m, k + s))
-    E[:, :k] = np.vstack([B[hard], B[soft]])
-    E[np.count_nonzero(hard) :, k:] = -np.eye(s)
-    x0 = np.concatenate([u0, B[soft] @ u0 - nu[soft]])
-    wx = np.concatenate([w, v[soft]])
-    lox = np.concatenate([lo, np.full(s, -np.inf)])
-    hix = np.concatenate([hi, np.full(s, np.inf)])
-    Gx = np.hstack([G, np.zeros((G.shape[0], s))])
-    limit = TOLERANCES.iteration_limit(k + m)
-    x, converged, it, *_ = active_set(E, wx, lox, hix, x0, limit, Gx, h)
-    return np.clip(x[:k], lo, hi), converged, it
-
-
 def relaxed_rows_solve(
     B: np.ndarray,
     nu: np.ndarray,
@@ -129,64 +93,37 @@ def relaxed_rows_solve(
     G,
     h: np.ndarray,
     tol: float,
-    y_b: np.ndarray | None = None,
     *,
-    dual: bool = True,
     exact: bool = False,
 ) -> tuple[np.ndarray, int, bool]:
     """The relaxed allocation with hard rows ``G u <= h``, in the stated order.
 
     The rows first, then the top-priority rows of ``B`` (the center), then the others in
-    least squares (weights :func:`~.dual.lexicographic_weights`), then the effort:
+    least squares (weights :func:`~.dual.lexicographic_weights`), then the effort: one
+    elastic QP (:func:`~.elastic.elastic_solve`, an interior-point method) with the rows
+    and the center as exact penalties, which hold exactly where the box allows; where
+    the rows cannot hold, the largest excess of a row is the least possible, then their
+    sum. When the center cannot hold either, every row of ``B`` is met in weighted least
+    squares (the center 100 times heavier than T and J by default), the rows still
+    first: a second solve. The answer holds the rows to the interior-point method's
+    accuracy (1e-9).
 
-    1. (``dual``, dense rows) the center and the rows hard, temperature and potential
-       soft, by the dual (:func:`~.dual.relaxed_rows_dual`): a few Newton steps when it
-       settles;
-    2. otherwise one elastic QP (:func:`~.elastic.elastic_solve`, an interior-point
-       method) with the rows and the center as exact penalties: they hold exactly where
-       the box allows, and where it does not the largest excess of a row is the least
-       possible, then their sum.
-    When the center cannot hold either, every row of ``B`` is met in weighted least squares
-    (the center 100 times heavier than T and J by default), the rows still first. With
-    dense rows (a small swarm) the answer is polished by the exact active-set method on
-    the structure found (the rows relaxed by their excess), so that the rows hold to
-    rounding.
-
-    ``exact`` (sparse rows): every row of ``B u = nu`` an exact penalty too, so that the
-    answer meets ``B u = nu`` whenever the rows allow (:func:`~.elastic.elastic_solve`).
+    ``exact``: every row of ``B u = nu`` an exact penalty too, so that the answer meets
+    ``B u = nu`` whenever the rows allow (one solve).
 
     Returns
     -------
     (u, iterations, converged)
     """
     top = priorities >= priorities.max()
-    weights = lexicographic_weights(B, w, priorities)
-    iters = 0
-    dense = not sp.issparse(G)
-    if dual and dense:  # sparse rows (a large swarm): the dual's Newton systems grow with
-        # the rows it holds, the interior-point method's factorisations stay sparse
-        found = relaxed_rows_dual(B, nu, w, priorities, lo, hi, G, h, tol, y_b)
-        if found is not None and found[0] is not None:
-            if not dense:
-                return found[0], found[2], True
-            u, ok, it = _augmented(B, nu, w, weights, top, lo, hi, G, h, found[0])
-            return (u if ok else found[0]), found[2] + it, True
-        if found is not None:
-            iters = found[2]
     sol = elastic_solve(B, nu, w, priorities, lo, hi, G, h, tol=tol, exact=exact)
-    iters += sol.iterations
-    hard = top
+    iters = sol.iterations
     if not exact and not top.all() and not sol.top_exact:
         # the center out of reach too: every row of B in weighted least squares, the
         # center 100 times heavier than T and J (the priorities squared), under the rows
         sol = elastic_solve(B, nu, w, priorities, lo, hi, G, h, tol=tol, top_exact=False)
         iters += sol.iterations
-        hard = np.zeros_like(top)
-    if not dense or top.all():
-        return sol.u, iters, sol.converged
-    # the exact optimum on the structure found: the rows relaxed by their excess
-    u, ok, it = _augmented(B, nu, w, weights, hard, lo, hi, G, h + sol.row_excess, sol.u)
-    return (u if ok else sol.u), iters + it, sol.converged or ok
+    return sol.u, iters, sol.converged
 
 
 def relaxed_result(B, nu, u, tol, iters, rows, box_ok) -> AllocationResult:

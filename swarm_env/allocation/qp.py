@@ -344,7 +344,7 @@ class QPAllocator:
         """Sparse rows, the box alone allowing ``B u = nu``: one elastic QP settles it (its
         active set's exact answer is the next warm start), else the relaxed answer."""
         args = (p.B, p.nu, self.weights, self.priorities, p.lo, p.hi, *p.rows, p.tol)
-        u, iters, converged = relaxed_rows_solve(*args, dual=False, exact=True)
+        u, iters, converged = relaxed_rows_solve(*args, exact=True)
         r, viol = p.residual(u), p.violation(u)
         if r > p.tol or viol > p.row_tol:  # the rows override B u = nu: least squares
             return self._fallback(p, iters, box_ok=True)
@@ -574,9 +574,7 @@ class QPAllocator:
                 return relaxed_result(B, nu, np.clip(u, lo, hi), tol, iters + it, None, False)
             self._fb_y = None
         else:
-            u, it, converged = relaxed_rows_solve(
-                B, nu, w, pri, lo, hi, *rows, tol, self._y, dual=self.dual
-            )
+            u, it, converged = relaxed_rows_solve(B, nu, w, pri, lo, hi, *rows, tol)
             result = relaxed_result(B, nu, u, tol, iters + it, rows, box_ok)
             return result if converged else replace_status(result, "solver_inaccurate")
         # Warm start from the previous fallback answer: in a saturated stretch of a

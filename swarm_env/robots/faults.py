@@ -82,9 +82,7 @@ def _factor_range(name: str, value: Any) -> tuple[float, float] | None:
     try:
         lo, hi = (float(v) for v in value)
     except (TypeError, ValueError):
-        raise InvalidValueError(
-            f"{name} must be a pair LO,HI of factors, got {value!r}"
-        ) from None
+        raise InvalidValueError(f"{name} must be a pair LO,HI of factors, got {value!r}") from None
     if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo <= hi):
         raise InvalidValueError(
             f"{name} must satisfy 0 < LO <= HI (finite factors), got LO={lo:g}, HI={hi:g}"
@@ -196,8 +194,12 @@ class FaultConfig:
     def active(self) -> bool:
         """Whether any fault is on (else the scheme runs exactly as without faults)."""
         return bool(
-            self.sensor_noise > 0 or self.actuation_delay > 0 or self.friction_range
-            or self.mass_range or self.failures or self.randomize
+            self.sensor_noise > 0
+            or self.actuation_delay > 0
+            or self.friction_range
+            or self.mass_range
+            or self.failures
+            or self.randomize
         )
 
     def check_run(self, num_robots: int, duration: float | None) -> None:
