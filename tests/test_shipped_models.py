@@ -110,3 +110,21 @@ def test_shipped_models_are_found_by_name():
         parse_policies("ppo-pointmass")
     with pytest.raises(ValueError, match="shipped model must be one of"):
         shipped_model_path("ppo-pointmass")
+
+
+@pytest.mark.slow
+def test_compare_on_the_randomized_robot_env(tmp_path, capsys):
+    """``compare --randomize`` evaluates on the faults' preset: the episodes differ from the
+    same seeds without it (the faults are drawn), and the point-mass env refuses it."""
+    base = ["compare", "--env", "EnergeticSwarm-v0", "--policies", "expert", "--episodes", "1",
+            "--steps", "90", "--no-transfer", "--quiet"]  # fmt: skip
+    assert main([*base, "--out", str(tmp_path / "plain")]) == 0
+    assert main([*base, "--randomize", "--out", str(tmp_path / "rand")]) == 0
+    rows = {}
+    for name in ("plain", "rand"):
+        with (tmp_path / name / "comparison.csv").open() as fh:
+            rows[name] = next(csv.DictReader(fh))
+    assert rows["plain"]["center_rmse"] != rows["rand"]["center_rmse"]
+    rc = main(["compare", "--env", POINT, "--policies", "expert", "--episodes", "1", "--steps",
+               "5", "--randomize", "--out", str(tmp_path / "pm"), "--quiet"])  # fmt: skip
+    assert rc == 2 and "unknown make option(s) ['domain_randomization']" in capsys.readouterr().err

@@ -115,6 +115,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         seed=args.seed,
         steps=args.steps,
         action_mode=args.action_mode,
+        env_kwargs={"domain_randomization": True} if args.randomize else None,
         transfer=not args.no_transfer,
         progress=not args.quiet,
     )
@@ -219,6 +220,12 @@ def register(subparsers: Any) -> None:
         "--action-mode", default=None, help="mode of expert/zero/random (models: their own)"
     )
     cp.add_argument("--no-transfer", action="store_true", help="skip the transfer rows")
+    cp.add_argument(
+        "--randomize",
+        action="store_true",
+        help="evaluate on the faults' preset drawn per episode (EnergeticSwarm-v0's "
+        "domain_randomization; docs/robustness.md)",
+    )
     cp.add_argument("--quiet", action="store_true", help="no progress bar")
     cp.set_defaults(func=_cmd_compare)
 
