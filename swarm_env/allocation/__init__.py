@@ -18,10 +18,11 @@ that: bounds are bounds and inequality rows are rows.
 ``"qp"`` (:mod:`.qp`)
     ``min 1/2 u' W u  s.t.  B u = nu,  lower <= u <= upper,  G u <= h`` by
     :class:`QPAllocator`: the pinv fast path when nothing is active, the previous active
-    set solved exactly when it still fits, OSQP (:mod:`.osqp_problem`) to identify a new
-    active set, HiGHS LPs (:mod:`.lp`) and an exact active-set method
-    (:mod:`.active_set`) near the feasibility boundary, and a bounded prioritised
-    least-squares fallback (:mod:`.fallback`) when no ``u`` meets ``B u = nu``.
+    set solved exactly when it still fits, the box-bounded problem by its dual
+    (:mod:`.dual`), OSQP (:mod:`.osqp_problem`), HiGHS LPs (:mod:`.lp`) and an exact
+    active-set method (:mod:`.active_set`) for dense rows, one elastic QP
+    (:mod:`.elastic`, PIQP) for sparse ones, and the relaxation by priority
+    (:mod:`.fallback`) when no ``u`` meets ``B u = nu``.
 
 The optional rows ``G u <= h`` are hard inequality constraints of the same QP (the swarm
 layer uses them for pairwise collision barriers, :mod:`swarm_env.core.safety`).  When
@@ -43,8 +44,9 @@ Status values (:attr:`AllocationResult.status`)
 ``"infeasible"``
     No ``u`` within the bounds meets ``B u = nu`` to the tolerance (bounds too tight,
     or ``nu`` outside the range of ``B``).  The returned ``u`` is the bounded
-    best-effort weighted least-squares answer, with any rows kept; the centre rows are
-    prioritised over the temperature and potential rows.
+    relaxed answer: the rows held where the box allows (else their largest excess the
+    least possible), the centre rows exact where possible, the temperature and potential
+    rows in least squares under them.
 ``"overridden"``
     The bounds alone would allow ``B u = nu``, but not together with the rows ``G u <=
     h``: the rows hold, the highest-priority rows of ``B u = nu`` are met exactly when

@@ -44,9 +44,10 @@ __all__ = [
 # generalised Hessian is near singular there, and a larger ridge is what helps).
 _ARMIJO = 1e-4
 _HALVINGS = 8
-#: Weight of the lower-priority rows against the effort when the top rows are held
-#: exact (:func:`relaxed_solve`, step 1), times the largest effort weight: large enough
-#: that their residual, not the effort, decides, small enough that the dual stays well
+#: Weight of the rows met in least squares against the effort (:func:`relaxed_solve`,
+#: the elastic QP), times the largest effort weight, per unit-norm row
+#: (:func:`lexicographic_weights`): large enough that their residual, not the effort,
+#: decides, small enough that the dual and the interior-point method stay well
 #: conditioned.
 LEXICOGRAPHIC_WEIGHT = 100.0
 

@@ -25,8 +25,8 @@ level.
 A problem with every constraint elastic always has an interior: the interior-point
 method converges in a few tens of iterations whatever the degeneracy of the hard
 problem, in time that grows with the nonzeros, not with the number of constraints that
-enter or leave the active set (the primal active-set method it replaces took one
-iteration per change: 700 iterations at 100 members).
+enter or leave the active set (a primal active-set method takes one iteration per
+change: 700 iterations on the first tick of 100 point masses).
 """
 
 from __future__ import annotations
@@ -114,9 +114,9 @@ def elastic_solve(
         Positive effort weights.
     priorities : (m,) array
         The rows with the largest priority are the top rows (L1, exact when the box and
-        the rows allow); the others are met in least squares with weights
-        ``SOFT_WEIGHT * max(w) * (priority / smallest soft priority)^2``. All equal: every
-        row in least squares.
+        the rows allow); the others are met in least squares, weighted by
+        :func:`~.dual.lexicographic_weights` (per unit-norm row). All equal: every row in
+        least squares.
     lo, hi : (k,) arrays
         The box (finite).
     G, h : (r, k) array or sparse matrix and (r,) array, optional
@@ -124,7 +124,7 @@ def elastic_solve(
     tol : float
         Tolerance on ``B u = nu`` (absolute, as :func:`~.pinv.tolerance`).
     start : (k,) array, optional
-        Used for the box's scale where the box is unbounded.
+        Part of the scale of the penalties, and the answer (clipped) if PIQP returns none.
     exact : bool, optional
         Every row of ``B u = nu`` as an exact penalty too (the top rows a level above the
         others), so that ``B u = nu`` holds whenever the box and the rows allow it; the

@@ -5,10 +5,12 @@ Without inequality rows this is QCAT's ``wls_alloc`` (Haerkegaard):
     min 1/2 [ (B u - nu)' V (B u - nu) + u' W u ]  s.t.  lo <= u <= hi,
 
 ``V = gamma * diag(priorities)**2``, solved by :func:`wls_active_set`.  With inequality
-rows ``G u <= h`` (e.g. collision barriers) :func:`relaxed_rows_solve` keeps the rows hard
-and the highest-priority equality rows exact when the box allows it, and meets the other
-rows in weighted least squares: "safety and the top-priority rows win"; rows the box
-cannot meet give way by the least possible.
+rows ``G u <= h`` (e.g. collision barriers) :func:`relaxed_rows_solve` keeps the rows and
+the highest-priority equality rows exact where the box allows it, and meets the other
+rows in weighted least squares: "safety and the top-priority rows win"; where the box
+cannot meet the rows, their largest excess is the least possible and the others hold.
+(Without rows :func:`~.dual.relaxed_solve` holds the center exact first;
+:func:`wls_active_set` is the answer when it cannot.)
 """
 
 from __future__ import annotations

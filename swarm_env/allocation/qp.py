@@ -240,7 +240,7 @@ class QPAllocator:
                 # The box alone first (the dual, fast): infeasible there is infeasible with
                 # the rows; its optimum, if it meets every row, is the optimum with them.
                 sol = self._box_dual(p)
-                if sol.status == "infeasible":  # every row at once, relaxed by the dual
+                if sol.status == "infeasible":  # no B u = nu in the box: the relaxation
                     return self._fallback(p.replace(start=np.clip(sol.u, lo, hi)), sol.iterations)
                 if sol.status == "converged":
                     violated = rows[0] @ sol.u > rows[1] + p.row_tol

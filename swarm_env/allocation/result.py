@@ -49,7 +49,8 @@ class AllocationResult:
     residual : float
         ``max|B u - nu|`` of the returned ``u``.
     iterations : int
-        Solver iterations spent (OSQP ADMM + LP simplex + active-set iterations);
+        Solver iterations spent (dual Newton, OSQP ADMM, LP simplex, active-set and
+        interior-point iterations);
         0 for the pinv / fast path.
     method : str
         Algorithm that produced ``u``: ``"pinv"`` (SVD pseudo-inverse, also the QP
@@ -66,8 +67,8 @@ class AllocationResult:
         hold and no inequality row is violated.
     inequality_violation : float
         ``max(G u - h, 0)`` over the inequality rows (0 without rows).  Positive only
-        when no ``u`` within the bounds satisfies every row; the rows are then relaxed
-        by the least amount the box allows, and this is it.
+        when no ``u`` within the bounds satisfies every row; the largest excess of a row
+        is then the least the box allows (this is it), and the other rows hold.
     shortfall : numpy.ndarray, shape (m,), or None
         ``B u - nu`` row by row where ``B u = nu`` was relaxed (statuses
         ``"infeasible"`` and ``"overridden"``): which of the center, temperature and

@@ -48,8 +48,9 @@ __all__ = [
 
 INTEGRATORS = ("rk4", "euler")
 #: Up to this many forces the safety rows go to the allocation as a dense array (the
-#: dual's Newton steps and the exact active-set polish); above it as a sparse matrix (one
-#: elastic interior-point QP settles a tick the warm start does not). Measured crossover:
+#: dual decides whether they allow ``B u = nu``, the exact working set answers); above it
+#: as a sparse matrix (one elastic interior-point QP settles a tick the warm start does
+#: not). Relaxed ticks go to the elastic QP either way. Measured crossover:
 #: 600 point-mass ticks at 20 members 4.3 ms a tick dense against 6.7 sparse, at 30 members
 #: 8.4 against 7.0, at 50 members 35 against 9.
 DENSE_ROWS_BELOW = 50
