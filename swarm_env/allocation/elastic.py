@@ -100,7 +100,6 @@ def elastic_solve(
     h: np.ndarray | None = None,
     *,
     tol: float,
-    start: np.ndarray | None = None,
     exact: bool = False,
     top_exact: bool = True,
 ) -> ElasticSolution:
@@ -123,8 +122,6 @@ def elastic_solve(
         Hard rows ``G u <= h`` (unit-norm rows).
     tol : float
         Tolerance on ``B u = nu`` (absolute, as :func:`~.pinv.tolerance`).
-    start : (k,) array, optional
-        Part of the scale of the penalties, and the answer (clipped) if PIQP returns none.
     exact : bool, optional
         Every row of ``B u = nu`` as an exact penalty too (the top rows a level above the
         others), so that ``B u = nu`` holds whenever the box and the rows allow it; the
@@ -149,8 +146,6 @@ def elastic_solve(
     # the soft rows' weights (per unit-norm row already), on the scaled residuals
     soft_w = np.where(top, 0.0, lexicographic_weights(B, w, priorities) * norms**2)
     bounds = np.concatenate([np.abs(lo[np.isfinite(lo)]), np.abs(hi[np.isfinite(hi)])])
-    if start is not None:
-        bounds = np.concatenate([bounds, np.abs(start)])
     reach = float(bounds.max()) if bounds.size else 1.0
     grad = gradient_bound(nun, w, soft_w, reach)
     l1 = np.ones(m, dtype=bool) if exact else top  # the rows of B with an exact penalty
@@ -197,7 +192,7 @@ def elastic_solve(
     status = solver.solve()
     x = np.asarray(solver.result.x, dtype=float)
     if x.shape != (sum(sizes),) or not np.isfinite(x).all():
-        u = np.clip(np.zeros(k) if start is None else start, lo, hi)
+        u = np.clip(np.zeros(k), lo, hi)
     else:
         u = np.clip(x[:k], lo, hi)
     excess = np.zeros(0) if r == 0 else np.maximum(G @ u - h, 0.0)
