@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import lapack
 
-__all__ = ["pinv_solve", "residual", "tolerance", "within"]
+__all__ = ["pinv_solve", "residual", "row_scale", "tolerance", "within"]
 
 
 def tolerance(tol: float, nu: np.ndarray) -> float:
@@ -16,6 +16,15 @@ def tolerance(tol: float, nu: np.ndarray) -> float:
 def residual(B: np.ndarray, u: np.ndarray, nu: np.ndarray) -> float:
     """``max|B u - nu|``."""
     return float(np.max(np.abs(B @ u - nu)))
+
+
+def row_scale(B: np.ndarray, rcond: float) -> tuple[np.ndarray, np.ndarray]:
+    """Row norms of ``B`` (to normalise it) and a mask of its numerically zero rows
+    (norm at most ``rcond`` times the largest), whose norm is replaced by 1."""
+    s = np.sqrt(np.einsum("ij,ij->i", B, B))
+    zero = s <= rcond * max(float(s.max()), np.finfo(float).tiny)
+    s[zero] = 1.0
+    return s, zero
 
 
 def within(u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:

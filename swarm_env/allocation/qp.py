@@ -6,21 +6,22 @@ import numpy as np
 import scipy.sparse as sp
 
 from swarm_env.allocation.active_set import active_set, retarget, working_set_solution
+from swarm_env.allocation.box_kernel import available as kernel_available
+from swarm_env.allocation.box_kernel import box_dual
 from swarm_env.allocation.checks import (
     as_bounds,
     as_matrix,
     as_positive,
     as_rows,
     as_vector,
-    dense,
     normalised_rows,
     replace_violation,
 )
-from swarm_env.allocation.dual import dual_solve, relaxed_solve, rows_dual
+from swarm_env.allocation.dual import dual_solve, relaxed_solve
 from swarm_env.allocation.fallback import relaxed_result, relaxed_rows_solve, wls_active_set
 from swarm_env.allocation.lp import farkas_residual_bound, min_residual_lp
 from swarm_env.allocation.osqp_problem import PRIMAL_INFEASIBLE, SOLVED, OsqpProblem
-from swarm_env.allocation.pinv import pinv_solve, residual, tolerance, within
+from swarm_env.allocation.pinv import pinv_solve, residual, row_scale, tolerance, within
 from swarm_env.allocation.problem import TOLERANCES, AllocationProblem
 from swarm_env.allocation.result import (
     DEFAULT_GAMMA,
@@ -30,15 +31,20 @@ from swarm_env.allocation.result import (
     default_priorities,
     replace_status,
 )
+from swarm_env.allocation.row_paths import RowPaths
 from swarm_env.validation import integer, positive_float
 
 __all__ = ["QPAllocator"]
 
-# Rounds of constraint generation before the last answer is returned as it is.
-_MAX_ROUNDS = 8
+# OSQP's settings besides the tolerance and the iteration limit: infeasibility is
+# re-verified exactly, so OSQP may stop early on it.
+_OSQP_SETTINGS = dict(
+    eps_prim_inf=1e-5, eps_dual_inf=1e-5, polishing=True, polish_refine_iter=5,
+    check_termination=5, warm_starting=True,
+)  # fmt: skip
 
 
-class QPAllocator:
+class QPAllocator(RowPaths):
     """Reusable, warm-started bounded allocator.
 
     Solves ``min 1/2 u' W u  s.t.  B u = nu,  lower <= u <= upper,  G u <= h`` for a
@@ -53,10 +59,12 @@ class QPAllocator:
     2. Warm path: the previous call's active set (bounds at their values, rows as
        equalities) is solved exactly, and accepted when the KKT conditions hold
        (method ``"working_set"``).  Along a rollout the active set rarely changes, so
-       this is one small linear solve.
+       this is one small linear solve.  Without rows, the previous call's multipliers
+       start step 3 instead (before the pinv, when a bound was active).
     3. The box alone by its dual (:mod:`.dual`: a projected Newton method in ``m``
-       multipliers, warm-started): its optimum is the answer when it meets every row;
-       a dual value above every primal value in the box proves the box infeasible.
+       multipliers, warm-started; without rows compiled, :mod:`.box_kernel`): its
+       optimum is the answer when it meets every row; a dual value above every primal
+       value in the box proves the box infeasible.
     4. With sparse rows (a large swarm) one elastic QP (:mod:`.elastic`) settles the
        rest. Otherwise OSQP (``A = [B; I; G]``, rows normalised) identifies the active
        set, solved exactly and verified (``"osqp"``); near the feasibility boundary
@@ -142,6 +150,7 @@ class QPAllocator:
         self._fb_u: np.ndarray | None = None
         self._y: np.ndarray | None = None  # dual multipliers of B's rows (warm start)
         self._fb_y: np.ndarray | None = None  # the same for the relaxed problem
+        self._box_warm = False  # the next box-only call starts from _y (step 2)
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -154,7 +163,7 @@ class QPAllocator:
         """Whether the next call first tries the last call's active set (step 2), which
         it does before the pinv fast path: a caller that takes the pinv answer itself
         (the batched env) must call :meth:`solve` while this holds."""
-        return self._ws is not None
+        return self._ws is not None or self._box_warm
 
     def solve(
         self,
@@ -197,6 +206,10 @@ class QPAllocator:
         p = AllocationProblem(B, nu, lo, hi, tolerance(self.tol, nu), rows)
 
         boxed = bool(np.isfinite(lo).any() or np.isfinite(hi).any())
+        if rows is None and boxed and self._box_warm:  # last call's multipliers first
+            found = self._kernel(p)
+            if found is not None:
+                return found
         if self._ws is not None and (boxed or rows is not None):
             # Along a rollout the active set rarely changes: try last call's first.
             at_lo, at_hi, act = self._ws
@@ -224,6 +237,10 @@ class QPAllocator:
             # Nothing active at the unconstrained optimum => it is the QP optimum.
             self._ws = None
             return AllocationResult(u_p, "optimal", res_p, 0, "pinv", True)
+        if rows is None and not rank_deficient and self.dual and kernel_available():
+            found = self._kernel(p)
+            if found is not None:
+                return found
         if rank_deficient:
             # Aim at the reachable projection of nu so that the equality rows are
             # consistent (a zero row must not meet a tiny nonzero target); every residual
@@ -297,7 +314,7 @@ class QPAllocator:
         of ``B`` that vanish, with their target within ``tol``, are left out of the check)."""
         G, h = (None, None) if p.rows is None else p.rows
         B, nu = p.B, p.nu
-        _, zero = self._row_scale(B)
+        _, zero = row_scale(B, self.rcond)
         if zero.any() and np.abs(nu[zero]).max() <= p.tol:
             B, nu = B[~zero], nu[~zero]
         out = working_set_solution(B, nu, self.weights, p.lo, p.hi, at_lo, at_hi, p.tol, G, h, act)
@@ -325,34 +342,18 @@ class QPAllocator:
         r_u = p.residual(sol.u)
         return AllocationResult(sol.u, "optimal", r_u, sol.iterations, "dual", r_u <= p.tol)
 
-    def _rows_dual(self, p: AllocationProblem) -> AllocationResult | None:
-        """The QP with its rows by the dual (the box alone allows ``B u = nu``): the optimum,
-        the relaxed answer when the rows override ``B u = nu``, or None (not settled)."""
-        sol = rows_dual(p.B, p.nu, self.weights, p.lo, p.hi, *p.rows, p.tol, self._y)
+    def _kernel(self, p: AllocationProblem) -> AllocationResult | None:
+        """The box-bounded QP (no rows) by the compiled dual (:mod:`.box_kernel`): the
+        optimum, the fallback when it proves the box infeasible, or None (not settled)."""
+        sol = box_dual(p.B, p.nu, self.weights, p.lo, p.hi, self._y, tol=0.5 * p.tol)
+        self._box_warm = sol.status == "converged" and sol.active
+        self._y = sol.y if sol.status == "converged" else None
         if sol.status == "infeasible":
-            return self._fallback(p.replace(start=sol.u), sol.iterations, box_ok=True)
+            return self._fallback(p.replace(start=sol.u), sol.iterations)
         if sol.status != "converged":
             return None
-        if not sp.issparse(p.rows[0]):  # its active set's exact answer, the next warm start
-            return self._from_point(p, sol.u, sol.iterations, "dual")
-        self._ws = None
-        r, viol = p.residual(sol.u), p.violation(sol.u)
-        ok = r <= p.tol and viol <= p.row_tol
-        return AllocationResult(sol.u, "optimal", r, sol.iterations, "dual", ok, viol)
-
-    def _elastic(self, p: AllocationProblem) -> AllocationResult:
-        """Sparse rows, the box alone allowing ``B u = nu``: one elastic QP settles it (its
-        active set's exact answer is the next warm start), else the relaxed answer."""
-        args = (p.B, p.nu, self.weights, self.priorities, p.lo, p.hi, *p.rows, p.tol)
-        u, iters, converged = relaxed_rows_solve(*args, exact=True)
-        r, viol = p.residual(u), p.violation(u)
-        if r > p.tol or viol > p.row_tol:  # the rows override B u = nu: least squares
-            return self._fallback(p, iters, box_ok=True)
-        exact = self._identified(p, u)
-        if exact is not None:
-            return self._optimal(p, *exact[:2], iters, "elastic", exact[2])
-        self._ws = None
-        return AllocationResult(u, "optimal", r, iters, "elastic", converged, viol)
+        self._ws, r = None, p.residual(sol.u)
+        return AllocationResult(sol.u, "optimal", r, sol.iterations, "dual", r <= p.tol)
 
     def _dual(self, p: AllocationProblem) -> AllocationResult | None:
         """The box-bounded QP (no rows) by its dual: the optimum, the fallback when the
@@ -367,34 +368,17 @@ class QPAllocator:
     def _problem(self, Bn: np.ndarray, slots: int) -> OsqpProblem:
         prob = self._problems.get(slots)
         if prob is None:
+            eps = self.eps
             prob = OsqpProblem(
-                self.weights,
-                Bn,
-                slots,
-                eps_abs=self.eps,
-                eps_rel=self.eps,
-                # Infeasibility is re-verified exactly, so OSQP may stop early on it.
-                eps_prim_inf=1e-5,
-                eps_dual_inf=1e-5,
-                polishing=True,
-                polish_refine_iter=5,
-                max_iter=self.max_iter,
-                check_termination=5,
-                warm_starting=True,
-            )
+                self.weights, Bn, slots, eps_abs=eps, eps_rel=eps, max_iter=self.max_iter,
+                **_OSQP_SETTINGS,
+            )  # fmt: skip
             self._problems[slots] = prob
         return prob
 
-    def _row_scale(self, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Row norms used to normalise ``B`` and a mask of numerically zero rows."""
-        s = np.sqrt(np.einsum("ij,ij->i", B, B))
-        zero = s <= self.rcond * max(float(s.max()), np.finfo(float).tiny)
-        s[zero] = 1.0
-        return s, zero
-
     def _run_osqp(self, p: AllocationProblem):
         """Load and solve the OSQP problem; returns ``(status, iters, polished, x, s, zero)``."""
-        s, zero = self._row_scale(p.B)
+        s, zero = row_scale(p.B, self.rcond)
         Bn = p.B / s[:, None]
         Bn[zero] = 0.0
         tn = p.target / s
@@ -456,83 +440,6 @@ class QPAllocator:
             G, h = p.rows
             act = G @ u >= h - TOLERANCES.scaled(TOLERANCES.identify_snap, h)
         return self._exact(p, at_lo, at_hi, act)
-
-    def _generate(
-        self,
-        p: AllocationProblem,
-        start: np.ndarray,
-        *,
-        fallback: bool = False,
-        box_ok: bool | None = None,
-    ) -> AllocationResult:
-        """Rows by constraint generation: solve with the rows known to matter (``start``,
-        then more), add the ones the answer violates, repeat (exact: an answer optimal
-        with a subset of the rows that meets all of them is optimal with all; the QP
-        stays small). ``fallback``: every round is step 5 (no u meets B u = nu)."""
-        G, h = p.rows
-        row_tol = p.row_tol
-        use = start.copy()
-        iters = 0
-        box: dict[str, bool] = {} if box_ok is None else {"ok": box_ok}  # the same each round
-        for _ in range(_MAX_ROUNDS):
-            sub = p.replace(rows=(dense(G[use]), h[use]) if use.any() else None)
-            if fallback:
-                res = self._fallback(sub, 0, box_ok=False)
-            elif sub.rows is None:
-                res = self._solve_bounded(sub.replace(slack=0.0))
-            else:
-                res = self._solve_rows(sub, box)
-            iters += res.iterations
-            gu = G @ res.u
-            extra = (gu - h > row_tol) & ~use
-            if not extra.any():
-                break
-            use |= extra
-        viol = max(0.0, float(np.max(gu - h)))
-        if res.status == "optimal" and self._ws is not None:
-            # the rows held at this answer, as a mask over all rows: the next warm start
-            self._ws = (self._ws[0], self._ws[1], gu >= h - row_tol)
-        feasible = res.feasible and viol <= row_tol
-        return AllocationResult(
-            res.u, res.status, res.residual, iters, res.method, feasible, viol, res.shortfall
-        )
-
-    def _solve_rows(self, p: AllocationProblem, box=None) -> AllocationResult:
-        """Steps 3-5 with inequality rows (``box`` caches the box-only check across the
-        rounds of one constraint generation)."""
-        B, lo, hi, tol = p.B, p.lo, p.hi, p.tol
-        G, h = p.rows
-        status, iters, _, x, *_ = self._run_osqp(p)
-        if x is not None and status != -1:
-            exact = self._identified(p, np.clip(x, lo, hi))
-            if exact is not None:
-                return self._optimal(p, *exact[:2], iters, "osqp", exact[2])
-        lp = min_residual_lp(B, p.target, lo, hi, G, h)
-        if lp is not None:
-            rho, u_lp, nit, _ = lp
-            iters += nit
-            if p.residual(u_lp) <= tol:
-                limit = TOLERANCES.iteration_limit(self.num_inputs)
-                u, converged, it, *_ = active_set(B, self.weights, lo, hi, u_lp, limit, G, h)
-                iters += it
-                u = np.clip(u, lo, hi)
-                if converged and p.residual(u) <= tol:
-                    return self._from_point(p, u, iters, "active_set")
-                viol = p.violation(u_lp)
-                r = p.residual(u_lp)
-                return AllocationResult(
-                    u_lp, "solver_inaccurate", r, iters, "active_set", r <= tol, viol
-                )
-        box_ok = within(p.start, lo, hi)
-        if not box_ok:
-            if box is not None and "ok" in box:
-                box_ok = box["ok"]
-            else:
-                plain = min_residual_lp(B, p.target, lo, hi)
-                box_ok = plain is not None and p.residual(plain[1]) <= tol
-                if box is not None:
-                    box["ok"] = box_ok
-        return self._fallback(p, iters, box_ok=box_ok)
 
     def _refine(self, p: AllocationProblem, u0: np.ndarray, iters: int) -> AllocationResult:
         """Exact QP optimum (no rows) from a bounded ``u0`` with ``B u0 ~= nu`` (active set)."""
