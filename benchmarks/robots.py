@@ -1,10 +1,11 @@
 """Benchmark of the robot layer, measured in one run on this machine.
 
 * loop: the whole two-loop scheme (swarm model + sliding laws + safe QP allocation +
-  DFL tracker + PyBullet) against bare ``stepSimulation`` of the same six robots for the
-  same number of physics steps, for tracker rates of 240 (the default: one tracker
-  step per physics step), 120 and 60 Hz; the bare runs are timed interleaved with the
-  loop runs so that both see the same machine load;
+  DFL tracker + PyBullet) against bare ``stepSimulation`` of the same robots for the
+  same number of physics steps: six robots from the start, for tracker rates of 240
+  (the default: one tracker step per physics step), 120 and 60 Hz, and 6 and 100 robots
+  in the steady state (from tick 300, after the 5 s transient); the bare runs are timed
+  interleaved with the loop runs so that both see the same machine load;
 * render: :func:`render_frame` (TinyRenderer + overlay, trails, markers) against a bare
   ``getCameraImage`` of the same world, size and camera, for both camera presets at
   480 x 360 and 1280 x 720.
@@ -33,11 +34,14 @@ def _bare_world(config, x0, v0):
     return world
 
 
-def _loop_vs_bare(ticks: int, tracker_hz: int, rounds: int = 3) -> dict:
+def _loop_vs_bare(
+    ticks: int, tracker_hz: int, rounds: int = 3, *, members: int = 6, warmup: int = 12
+) -> dict:
     from swarm_env.robots.two_loop import TwoLoopConfig
     from swarm_env.scenarios.wmr_circle import WmrConfig, build_two_loop
 
-    config = WmrConfig(loop=dataclasses.replace(TwoLoopConfig(), tracker_hz=tracker_hz))
+    loop_config = dataclasses.replace(TwoLoopConfig(), tracker_hz=tracker_hz)
+    config = WmrConfig(loop=loop_config, num_members=members)
     x0, v0 = config.initial_state(np.random.default_rng(0))
     loop = build_two_loop(config)
     bare = _bare_world(config, x0, v0)
@@ -45,7 +49,7 @@ def _loop_vs_bare(ticks: int, tracker_hz: int, rounds: int = 3) -> dict:
     t_loop = t_bare = 0.0
     try:
         loop.reset(x0, v0)
-        for _ in range(12):  # warm-up: first window, OSQP set-up
+        for _ in range(warmup):  # warm-up: first window, OSQP set-up (or the transient)
             loop.tick()
         for _ in range(rounds):  # interleaved: both see the same load
             t0 = time.perf_counter()
@@ -60,6 +64,8 @@ def _loop_vs_bare(ticks: int, tracker_hz: int, rounds: int = 3) -> dict:
         bare.close()
     sim_time = rounds * ticks / config.loop.control_hz
     return {
+        "members": members,
+        "from_tick": warmup,
         "tracker_hz": tracker_hz,
         "physics_steps": rounds * steps,
         "loop_s": t_loop,
@@ -115,6 +121,9 @@ def bench_robots(*, quick: bool = False) -> str:
     """Run the robot benchmarks and return the report."""
     ticks = 120 if quick else 400
     loops = [_loop_vs_bare(ticks, hz) for hz in (240, 120, 60)]
+    # the steady state (after the 5 s transient), at 6 and 100 robots
+    steady = 60 if quick else 120
+    loops += [_loop_vs_bare(steady, 240, members=m, warmup=300) for m in (6, 100)]
     n = 4 if quick else 15
     render = [
         _render_vs_bare(n, w, h, preset)
@@ -125,8 +134,9 @@ def bench_robots(*, quick: bool = False) -> str:
         [
             format_rows(
                 loops,
-                "two-loop scheme (6 robots, 240 Hz physics, 60 Hz swarm model, DFL tracker at "
-                "tracker_hz, safe allocation) vs bare stepSimulation, same physics steps",
+                "two-loop scheme (M robots, 240 Hz physics, 60 Hz swarm model, DFL tracker at "
+                "tracker_hz, safe allocation) from tick from_tick vs bare stepSimulation, "
+                "same physics steps",
             ),
             format_rows(render, "render_frame vs bare getCameraImage (TinyRenderer), same camera"),
         ]

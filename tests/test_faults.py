@@ -344,3 +344,125 @@ def test_robustness_refuses_unknown_faults_and_a_run_without_its_failure(tmp_pat
     with pytest.raises(InvalidValueError, match="does not contain the failure"):
         run_robustness(tmp_path, [0], faults=["failure"], duration=5.0)
     assert dataclasses.replace(FaultConfig(), sensor_noise=0.0).active is False
+
+
+# ------------------------------------------------------------------ lanes
+def _line_lane(speed=5.0):
+    """A straight reference center at ``speed`` along x: the lane of a point is the fixed
+    ray behind it (``o - V s``), sampled as the simulation samples it."""
+    from swarm_env.core.obstacles import CenterAhead
+
+    V = np.array([speed, 0.0])
+    ahead = CenterAhead(lambda t: (V * t, V, np.zeros(2)), 1 / 60)
+    return V, ahead
+
+
+def test_lane_row_is_the_barrier_of_the_distance_to_the_lane():
+    from swarm_env.core.obstacles import LANE_MARGIN, LANE_RATES, lane_rows, pass_distance
+
+    V, ahead = _line_lane()
+    rng = np.random.default_rng(4)
+    cfg = SafetyConfig(distance=0.6, rate=3.0, approach_rate=8.0)
+    o = np.array([[10.0, 0.0]])  # the obstacle 10 m ahead of the line's start
+    # member 0 beside the lane 6 m behind the point (it would pass it in 1.2 s), moving
+    # with the lane and towards it; member 1 beyond the lane's horizon ahead
+    x = np.array([[4.0, 1.5], [-60.0, 0.3]])
+    v = np.array([V + [0.0, -0.4], V])
+    a0 = rng.normal(size=(2, 2))
+    gain = np.array([0.5, 0.5])
+    lo, hi = np.full(4, -25.0), np.full(4, 25.0)
+    G, h = lane_rows(x, v, a0, gain, o, ahead.offsets(0.0), ahead.times, V, np.zeros(2), cfg,
+                     1.0, lo, hi)  # fmt: skip
+    G = G.toarray()
+    assert G.shape == (1, 4) and not G[:, 2:].any()  # no lane beyond the horizon
+    a1, a2 = LANE_RATES
+    width = pass_distance(5.0, cfg) + LANE_MARGIN  # the lane moves at the swarm's 5 m/s
+    for _ in range(3):
+        u = rng.normal(size=4) * 10
+        a = a0[0] + gain[0] * u[:2]
+        d, dv, da = x[0, 1], v[0, 1], a[1]  # the distance to the lane is |y|
+        b, db, ddb = d * d - width**2, 2 * d * dv, 2 * dv * dv + 2 * d * da
+        cbf = ddb + (a1 + a2) * db + a1 * a2 * b
+        assert h[0] - G[0] @ u == pytest.approx(cbf / (2 * abs(d)), rel=1e-6)
+    # half open: the row keeps half the width
+    G2, h2 = lane_rows(x, v, a0, gain, o, ahead.offsets(0.0), ahead.times, V, np.zeros(2), cfg,
+                       0.5, lo, hi)  # fmt: skip
+    shift = 0.5 * a1 * a2 * (width**2 - (0.5 * width) ** 2) / abs(x[0, 1])
+    assert h2[0] - h[0] == pytest.approx(shift)
+
+
+def test_center_ahead_samples_the_signal_once_per_tick():
+    from swarm_env.core.obstacles import LANE_HORIZON, CenterAhead
+    from swarm_env.core.references import Circle
+
+    calls = []
+    circle = Circle()
+
+    def signal(t):
+        calls.append(t)
+        return circle(t)
+
+    ahead = CenterAhead(signal, 1 / 60)
+    assert ahead.times[-1] == pytest.approx(LANE_HORIZON, abs=1 / 60)
+    for k in range(200):
+        t = k / 60
+        off = ahead.offsets(t)
+        if k in (0, 77, 199):
+            want = np.array([circle(t + s)[0] for s in ahead.times]) - circle(t)[0]
+            assert np.allclose(off, want, atol=1e-12)
+    # one center sample per tick and one for c(t) itself, with a refill per horizon
+    assert len(calls) < 200 * 2 + 3 * ahead.count
+
+
+def test_handover_starts_where_it_is_told_and_joins_the_base():
+    from swarm_env.core.references import Circle, Handover
+
+    base = Circle()
+    h = Handover(base, 10.0, (1.0, 2.0), (0.5, -1.0), tau=1.0)
+    value, rate, _ = h(10.0)
+    assert np.allclose(value, [1.0, 2.0]) and np.allclose(rate, [0.5, -1.0])
+    assert np.allclose(h(9.0)[0], base(9.0)[0])  # before the start: the base
+    eps = 1e-5
+    for t in (10.2, 11.5, 14.0):  # derivatives by central differences
+        v, d, dd = h(t)
+        assert np.allclose((h(t + eps)[0] - h(t - eps)[0]) / (2 * eps), d, atol=1e-7)
+        assert np.allclose((h(t + eps)[1] - h(t - eps)[1]) / (2 * eps), dd, atol=1e-7)
+    assert np.linalg.norm(h(25.0)[0] - base(25.0)[0]) < 1e-4
+
+
+def test_a_failure_hands_the_center_over_and_opens_lanes():
+    config = WmrConfig(seed=104, duration=3.0).with_settings(robot_failure="2@1")
+    x0, v0 = config.initial_state(np.random.default_rng(config.seed))
+    loop = build_two_loop(config)
+    try:
+        loop.reset(x0, v0)
+        while loop.sim.t < 1.0 + 1e-9:
+            loop.tick()
+        sim, state = loop.sim, loop.robot_state
+        assert sim.obstacles.shape == (1, 2)
+        now = sim.model.evaluate(state.position[loop.active], state.velocity[loop.active])
+        ref = sim.reference.center(1.0 + 1 / 60)
+        # the reference starts from the running robots' center, not the old swarm's
+        assert np.linalg.norm(ref[0] - now.outputs.center) < 0.2
+        assert np.linalg.norm(ref[0] - config.reference.center(1.0 + 1 / 60)[0]) > 0.01
+        while loop.sim.t < 3.0:
+            loop.tick()
+        assert sim._ahead is not None  # the lanes were built
+    finally:
+        loop.world.close()
+
+
+def test_pass_distance_is_where_the_point_barrier_stops_braking():
+    from swarm_env.core.obstacles import pass_distance
+
+    cfg = SafetyConfig(distance=0.6, rate=3.0, approach_rate=8.0)
+    a1, a2, D, s = 8.0, 3.0, 0.6, 5.0
+    d = pass_distance(s, cfg)
+    assert d == pytest.approx(1.8784, abs=1e-4)
+    to_go = np.linspace(0.0, 20.0, 20001)  # distance left to the closest approach
+
+    def least(miss):  # the barrier's left side with no acceleration, over the pass
+        r2 = to_go**2 + miss**2
+        return np.min(2 * s * s - 2 * (a1 + a2) * s * to_go + a1 * a2 * (r2 - D * D))
+
+    assert least(d + 1e-3) > 0 > least(d - 1e-3)

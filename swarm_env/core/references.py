@@ -23,6 +23,7 @@ __all__ = [
     "Circle",
     "Sinusoid",
     "FromCallable",
+    "Handover",
     "Reference",
     "ReferenceSample",
 ]
@@ -156,6 +157,51 @@ class FromCallable:
         if val.ndim == 0:
             return float(val), float(rate), float(acc)
         return val, rate, acc
+
+
+@dataclass(frozen=True)
+class Handover:
+    """``base(t) + o(t - start)``: a signal that takes over at ``start`` from a given value
+    and rate and joins ``base`` with time constant ``tau``,
+
+        o(s) = (e0 + (e1 + e0 / tau) s) exp(-s / tau)   (s >= 0; 0 before),
+
+    ``e0``, ``e1`` the given value and rate minus ``base``'s at ``start``: ``o`` starts
+    at ``e0`` with rate ``e1`` and decays with its first two derivatives (a bumpless
+    transfer: the swarm's center after a robot fails, instead of a jump the sliding law
+    would correct at once with the whole swarm's grip).
+
+    Parameters
+    ----------
+    base : signal ``t -> (value, rate, accel)``
+    start : float, s
+    value, rate : (n,) arrays: the signal's value and rate at ``start``
+    tau : float, s
+    """
+
+    base: Callable
+    start: float
+    value: tuple[float, ...]
+    rate: tuple[float, ...]
+    tau: float = 1.0
+
+    def __post_init__(self) -> None:
+        positive_float("tau", self.tau)
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c, dc, ddc = (np.asarray(part, dtype=float) for part in self.base(t))
+        s = t - self.start
+        if s < 0:
+            return c, dc, ddc
+        c0, dc0, _ = self.base(self.start)
+        k = 1.0 / self.tau
+        a = np.asarray(self.value, dtype=float) - c0
+        b = np.asarray(self.rate, dtype=float) - dc0 + k * a
+        decay = math.exp(-k * s)
+        off = (a + b * s) * decay
+        d_off = (b - k * (a + b * s)) * decay
+        dd_off = (k * k * (a + b * s) - 2.0 * k * b) * decay
+        return c + off, dc + d_off, ddc + dd_off
 
 
 @dataclass(frozen=True)

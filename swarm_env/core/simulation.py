@@ -20,7 +20,7 @@ import scipy.sparse as sp
 
 from swarm_env.allocation import AllocationResult, QPAllocator, allocate
 from swarm_env.core.model import SwarmEvaluation, SwarmModel
-from swarm_env.core.obstacles import obstacle_rows
+from swarm_env.core.obstacles import LANE_OPENING, CenterAhead, lane_rows, obstacle_rows
 from swarm_env.core.placement import initial_state
 from swarm_env.core.references import Reference
 from swarm_env.core.safety import (
@@ -242,6 +242,8 @@ class SwarmSimulation:
         self.safety = safety
         #: (k, n) fixed points the members keep ``safety.distance`` from, or None.
         self.obstacles: np.ndarray | None = None
+        self._ahead: CenterAhead | None = None  # the center's path ahead, for the lanes
+        self._lanes_since = 0.0  # when the lanes appeared
         m, n = model.num_members, model.dim
         constrained = allocation == "qp" or safety is not None
         self._qp = QPAllocator(n + 2, n * m) if constrained else None
@@ -320,18 +322,30 @@ class SwarmSimulation:
         if not np.isfinite(reach):  # the box's largest acceleration per axis
             reach = float(np.max(np.abs(a_free)) + model.gain.max() * limit)
         speed = speed_rows(self.v, a_free, model.gain, cfg, reach, dense)
-        fixed = None
+        fixed = lanes = None
         if self.obstacles is not None:
             fixed = obstacle_rows(
                 self.x, self.v, a_free, model.gain, self.obstacles, cfg, lo, hi, dense
             )
-        blocks = [b[:2] for b in (found, traction, speed, fixed) if b is not None]
+            lanes = self._lane_rows(a_free, cfg, lo, hi, dense)
+        blocks = [b[:2] for b in (found, traction, speed, fixed, lanes) if b is not None]
         if not blocks:
             return self._qp.solve(ev.effectiveness, nu, lo, hi), 0
         stack = np.vstack if dense else lambda parts: sp.vstack(parts, format="csr")
         G = stack([b[0] for b in blocks]) if len(blocks) > 1 else blocks[0][0]
         h = np.concatenate([b[1] for b in blocks])
         return self._qp.solve(ev.effectiveness, nu, lo, hi, G=G, h=h), pairs
+
+    def _lane_rows(self, a_free, cfg, lo, hi, dense):
+        """The obstacles' lanes through the swarm (:func:`~.obstacles.lane_rows`)."""
+        if self._ahead is None:
+            self._ahead = CenterAhead(self.reference.center, self.dt)
+            self._lanes_since = self.t
+        ahead = self._ahead.offsets(self.t)
+        _, rate, accel = self.reference.center(self.t)
+        opening = (self.t - self._lanes_since) / LANE_OPENING
+        args = (self.x, self.v, a_free, self.model.gain, self.obstacles, ahead)
+        return lane_rows(*args, self._ahead.times, rate, accel, cfg, opening, lo, hi, dense)
 
     def advance(
         self, u: np.ndarray, dt: float | None = None, *, interaction: np.ndarray | None = None

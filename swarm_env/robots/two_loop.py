@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from swarm_env.core.neighbours import closest_distance
+from swarm_env.core.references import Handover
 from swarm_env.core.simulation import StepRecord, SwarmSimulation
 from swarm_env.errors import CallOrderError, InvalidValueError
 from swarm_env.robots.faults import DelayLine, EpisodeFaults, FaultConfig, fault_rng, noise_margin
@@ -360,6 +361,14 @@ class TwoLoop:
         self._safen(sim, sim.safety)
         sim.obstacles = np.array(self._obstacles)
         sim.t = t
+        # the running robots' center takes over from where it is, not from the old one's
+        state = self.robot_state
+        out = sim.model.evaluate(state.position[self.active], state.velocity[self.active])
+        ref = sim.reference
+        center = Handover(
+            ref.center, t, tuple(out.outputs.center), tuple(out.outputs.center_velocity)
+        )
+        sim.reference = dataclasses.replace(ref, center=center)
         cfg = self.config
         self.sim = sim
         self.tracker = DFLTracker(len(self.active), cfg.kp, cfg.kd, cfg.xi_min)
