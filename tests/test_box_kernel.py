@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm_env.allocation import QPAllocator, allocate, min_feasible_bound
-from swarm_env.allocation import box_kernel
+from swarm_env.allocation import QPAllocator, allocate, box_kernel, min_feasible_bound
 from swarm_env.allocation.dual import dual_solve
 
 pytestmark = pytest.mark.skipif(not box_kernel.available(), reason="numba not installed")
@@ -80,8 +79,9 @@ def test_warm_start_at_the_answer_takes_no_step() -> None:
 def test_allocator_along_a_rollout_is_optimal_and_warm() -> None:
     """The allocator's box-only calls go through the kernel, warm from the last call's
     multipliers; every answer is the KKT optimum, the same as a cold allocator's."""
-    from benchmarks.allocation import _rollout
     from test_allocation import _assert_qp_kkt
+
+    from benchmarks.allocation import _rollout
 
     Bs, nus = _rollout(60, 40, np.random.default_rng(3))
     peak = float(np.max(np.abs(allocate(Bs[0], nus[0], method="pinv").u)))

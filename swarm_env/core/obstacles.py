@@ -161,8 +161,10 @@ def lane_rows(
         return None
     speed = float(np.linalg.norm(center_rate))
     full = pass_distance(speed, config) + LANE_MARGIN
-    width = float(np.clip(opening, 0.0, 1.0)) * full * np.clip(
-        (LANE_HORIZON - s) / (LANE_HORIZON - LANE_FULL), 0.0, 1.0
+    width = (
+        float(np.clip(opening, 0.0, 1.0))
+        * full
+        * np.clip((LANE_HORIZON - s) / (LANE_HORIZON - LANE_FULL), 0.0, 1.0)
     )
     lane = pts[:, None, :] - ahead[None, :, :]  # (k, S, n) lane samples of every point
     gap = x[:, None, None, :] - lane[None]  # (M, k, S, n)
