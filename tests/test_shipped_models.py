@@ -128,3 +128,33 @@ def test_compare_on_the_randomized_robot_env(tmp_path, capsys):
     rc = main(["compare", "--env", POINT, "--policies", "expert", "--episodes", "1", "--steps",
                "5", "--randomize", "--out", str(tmp_path / "pm"), "--quiet"])  # fmt: skip
     assert rc == 2 and "unknown make option(s) ['domain_randomization']" in capsys.readouterr().err
+
+
+def test_training_can_start_from_a_shipped_model():
+    """``init_from``: the new model's policy is the shipped one, parameter for parameter;
+    a policy of another shape or a missing model is refused with a message."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from swarm_env.errors import ConfigError
+    from swarm_env.rl.envs import make_env
+    from swarm_env.rl.networks import POLICIES
+    from swarm_env.rl.train import _init_path, _start_from
+
+    path = _init_path("ppo-pointmass-residual")
+    assert path == RESIDUAL.resolve() or path.samefile(RESIDUAL)
+    with pytest.raises(ConfigError, match="ppo-pointmass-virtual"):  # lists the shipped
+        _init_path("no-such-model")
+    env = make_env(POINT, "residual")
+    try:
+        arch = {"net_arch": {"pi": [64, 64], "vf": [256, 256]}, "log_std_init": -2.5}
+        model = PPO(POLICIES["CenterResidualPolicy"], env, policy_kwargs=arch, device="cpu")
+        _start_from(model, path)
+        shipped = PPO.load(str(path), device="cpu").policy.state_dict()
+        for key, value in model.policy.state_dict().items():
+            assert torch.equal(value, shipped[key]), key
+        small = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [8]}, device="cpu")
+        with pytest.raises(ConfigError, match="does not fit"):
+            _start_from(small, path)
+    finally:
+        env.close()

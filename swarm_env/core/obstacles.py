@@ -25,14 +25,19 @@ the point's *lane* through the swarm. As a set, ``L`` moves with the reference c
 the point for the horizon ``S``, by steering off the lane while the point is still seconds
 away, instead of braking when it is near. :func:`lane_rows` adds, per member and point, the
 barrier above against the lane's nearest point, moving with the lane (only the motion
-normal to the lane changes the distance to it), at ``D + LANE_MARGIN`` and slower rates
-(:data:`LANE_RATES`; the approach to a lane is the members' own slow motion). The lane is
-``D + LANE_MARGIN`` wide up to :data:`LANE_FULL` s ahead and narrows to nothing at
-:data:`LANE_HORIZON` s, so its far end never sweeps onto a member. On the paper's circle
-(one lap in 2 pi s < :data:`LANE_FULL`) the lane is the whole circle ``c`` traces through
-the point, fixed relative to the swarm: the members settle on either side of it once and
-the point passes between them every lap. The point's own row stays (the guarantee); the
-lane's rows are what keep it from binding.
+normal to the lane changes the distance to it), with slower rates (:data:`LANE_RATES`;
+the approach to a lane is the members' own slow motion). Its half-width is
+:func:`pass_distance` at the swarm's speed plus :data:`LANE_MARGIN`: the miss distance
+from which the point's own barrier never asks a passing member to brake (1.88 m at
+5 m/s), so the point's row, which stays as the guarantee, does not bind on a pass. The
+lane is that wide up to :data:`LANE_FULL` s ahead and narrows to nothing at
+:data:`LANE_HORIZON` s, so its far end never sweeps onto a member; it opens over
+:data:`LANE_OPENING` s after the point appears (members then inside it are eased out).
+On the paper's circle the lane is a bit over half the circle the center traces through
+the point; the members part in front of the point and close behind it. A much wider
+lane crowds the swarm: across its center it keeps every member ``w`` from it, so
+``J >= M w^2 / 2`` (16.9 of the 20.8 m² at five members for ``w = 2.6`` m, where the
+errors grow again); ``docs/robustness.md`` has the measurements.
 """
 
 from __future__ import annotations

@@ -263,6 +263,15 @@ def _env_kwargs(name: str, value: Any) -> dict[str, Any]:
     return dict(value)
 
 
+def _init_from(name: str, value: Any) -> str:
+    """A shipped model's name or the path of a model zip (checked when training starts)."""
+    if not isinstance(value, str) or not value:
+        raise ConfigError(
+            f"{name} must be a shipped model's name or a model file's path, got {value!r}"
+        )
+    return value
+
+
 #: Run keys of a section (not passed to the algorithm) and their checks.
 RUN_KEYS: dict[str, Check] = {
     "n_timesteps": _integer(1),
@@ -279,6 +288,7 @@ RUN_KEYS: dict[str, Check] = {
     "checkpoint_freq": _integer(1),
     "torch_threads": _integer(1),
     "pretrain": _optional(lambda n, v: _mapping(n, v, _PRETRAIN)),
+    "init_from": _optional(_init_from),
     "eval_select": _one_of("return", "targets"),
     "eval_limits": lambda n, v: _mapping(n, v, _LIMITS),
 }
@@ -337,6 +347,7 @@ RUN_DEFAULTS: dict[str, Any] = {
     "checkpoint_freq": 50_000,
     "torch_threads": None,  # None: torch's default
     "pretrain": None,  # None: no behaviour cloning
+    "init_from": None,  # None: new networks; else a model whose parameters start training
     "eval_select": "return",
     "eval_limits": {},
 }

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.errors import ConfigError
 from swarm_env.rl.config import ACTIVATIONS, TrainConfig, algo_class, load_config
 from swarm_env.rl.envs import env_signature, make_env
 from swarm_env.validation import integer, positive_int
@@ -154,6 +155,32 @@ def _pretrain(model: Any, cfg: TrainConfig, seed: int, callback: Any) -> dict[st
     }
 
 
+def _init_path(source: str) -> Path:
+    """The model file of ``init_from`` (a shipped model's name or a zip's path)."""
+    from swarm_env.rl.policies import shipped_model_path, shipped_models
+
+    path = shipped_model_path(source) if source in shipped_models() else Path(source)
+    if not path.is_file():
+        raise ConfigError(
+            f"init_from: {source!r} is neither a shipped model ({', '.join(shipped_models())})"
+            " nor a model file"
+        )
+    return path
+
+
+def _start_from(model: Any, path: Path) -> None:
+    """Load the policy (and optimizer) parameters of the model at ``path`` into ``model``:
+    fine-tuning, e.g. on the robots with domain randomisation from a policy trained on
+    the point masses."""
+    try:
+        model.set_parameters(str(path), exact_match=True, device="cpu")
+    except (RuntimeError, KeyError, ValueError) as exc:
+        raise ConfigError(
+            f"init_from: {str(path)!r} does not fit this run's policy (its class and network "
+            f"sizes must be the same): {exc}"
+        ) from None
+
+
 def train(
     algo: str,
     env_id: str,
@@ -217,6 +244,7 @@ def train(
     total = positive_int("steps", cfg.run["n_timesteps"] if steps is None else steps)
     seed = integer("seed", seed, 0)
     run = cfg.run
+    init = None if run["init_from"] is None else _init_path(run["init_from"])
     # build one env first: the env checks its own keywords (a clear error, no training)
     probe = make_env(
         env_id,
@@ -345,6 +373,9 @@ def train(
         "signature": signature,
     }
     setattr(model, META_KEY, meta)  # saved in every zip (SB3 stores JSON-able attributes)
+    if init is not None:
+        meta["init_from"] = run["init_from"]
+        _start_from(model, init)
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     t0 = time.perf_counter()
     pretrain_log: dict[str, Any] | None = None
