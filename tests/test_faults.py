@@ -246,15 +246,16 @@ def test_a_failed_robot_stops_with_its_motors_off_and_the_swarm_goes_on():
 @pytest.mark.slow
 def test_no_collision_when_the_swarm_passes_a_failed_robot():
     # seed 104: robot 2 fails at 2 s and a lap later the swarm sweeps past it, one robot
-    # within 1.5 m (1.27 m with the center-first relaxation; the barrier's 0.6 m holds
-    # it off)
+    # within 2.5 m; the lane (half-width 2.03 m at 5 m/s) steers the passing members
+    # aside, so they stay well clear of the point's own 0.6 m barrier (1.27 m before the
+    # lanes, held off by that barrier alone)
     run = _run(seed=104, duration=9.0, robot_failure="2@2")
     m = run.metrics
     assert m["running_robots"] == 5 and m["robot_collisions"] == 0
     xy = run.series["robot_xy"]
     others = [0, 1, 3, 4, 5]
     gap = np.linalg.norm(xy[:, others] - xy[-1, 2], axis=2)[run.series["t"] > 2.5]
-    assert 0.5 < gap.min() < 1.5
+    assert 1.0 < gap.min() < 2.5
     assert m["potential_target"] == pytest.approx(30 * (5 / 6) ** 2)
 
 
