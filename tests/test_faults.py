@@ -467,3 +467,27 @@ def test_pass_distance_is_where_the_point_barrier_stops_braking():
         return np.min(2 * s * s - 2 * (a1 + a2) * s * to_go + a1 * a2 * (r2 - D * D))
 
     assert least(d + 1e-3) > 0 > least(d - 1e-3)
+
+
+def test_the_outputs_plot_draws_the_retargeted_potential():
+    """After a failure J_des is the remaining members' share: outputs.png draws it per tick
+    (the run's own target before), and the robots' T and J beside it."""
+    from swarm_env.studies.wmr_circle import robot_outputs
+
+    config = WmrConfig(seed=0)
+    t = np.arange(4) / 60.0
+    series = {
+        "t": t,
+        "temperature": np.zeros(4),
+        "potential": np.zeros(4),
+        "robot_temperature": np.array([1.0, 1.1, 1.2, 1.3]),
+        "robot_potential": np.array([29.0, 30.0, 21.0, 20.0]),
+    }
+    plain = robot_outputs(series, config)
+    assert np.array_equal(plain["potential_ref"], np.full(4, config.potential_target))
+    assert np.array_equal(plain["temperature"], series["robot_temperature"])
+    assert np.array_equal(plain["potential"], series["robot_potential"])
+    target = np.array([30.0, 30.0, 30 * (5 / 6) ** 2, 30 * (5 / 6) ** 2])
+    failed = robot_outputs({**series, "potential_target": target}, config)
+    assert np.array_equal(failed["potential_ref"], target)
+    assert np.array_equal(failed["temperature_ref"], np.ones(4) * config.temperature_target)

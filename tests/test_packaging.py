@@ -45,7 +45,7 @@ from swarm_env.assets import asset_path
 from swarm_env.rl.config import config_path
 from swarm_env.rl.policies import shipped_model_path, shipped_models
 here = pathlib.Path(sys.argv[1]).resolve()
-models = ["ppo-pointmass-residual", "ppo-pointmass-virtual"]
+models = ["ppo-pointmass-residual", "ppo-pointmass-virtual", "ppo-robots-randomized-residual"]
 assert shipped_models() == models, shipped_models()
 for path in (
     pathlib.Path(swarm_env.__file__),

@@ -15,6 +15,7 @@ POINT = "EnergeticSwarmPointMass-v0"
 MODELS = ROOT / "agents" / "models"
 VIRTUAL = MODELS / "ppo-pointmass-virtual.zip"
 RESIDUAL = MODELS / "ppo-pointmass-residual.zip"
+RANDOMIZED = MODELS / "ppo-robots-randomized-residual.zip"
 #: paired episodes of the check: seeds 100-103 (the first of the documented 20)
 SEED, EPISODES = 100, 4
 
@@ -46,6 +47,26 @@ def test_models_are_small_and_carry_their_training_metadata():
         assert meta["env_id"] == POINT and not meta["normalize"]  # no statistics file needed
 
 
+def test_randomized_model_was_fine_tuned_on_the_faulty_robots():
+    """The domain-randomised policy: trained on the robot env with the fault preset, from
+    the shipped residual model, and the same observation and action as that model."""
+    from swarm_env.rl.policies import read_model_meta
+
+    assert RANDOMIZED.stat().st_size < 5 * 2**20
+    meta = read_model_meta(RANDOMIZED)
+    assert (meta["algo"], meta["action_mode"], meta["env_id"]) == (
+        "ppo",
+        "residual",
+        "EnergeticSwarm-v0",
+    )
+    assert meta["env_kwargs"]["domain_randomization"] is True and not meta["normalize"]
+    assert meta["init_from"] == "ppo-pointmass-residual"
+    base = read_model_meta(RESIDUAL)["signature"]
+    sig = meta["signature"]
+    assert sig["observation_names"] == base["observation_names"]
+    assert sig["action_shape"] == base["action_shape"] == [4]
+
+
 @pytest.mark.slow
 def test_pure_policy_meets_its_target(paired):
     """No expert at run time: held near what it measures (0.998x center, 1.08x T, 1.01x
@@ -73,6 +94,23 @@ def test_residual_policy_meets_its_target(paired):
 
 
 @pytest.mark.slow
+def test_randomized_model_keeps_the_center_closer_under_faults(tmp_path):
+    """On the robots with the fault preset, paired with the expert (seed 200, the first of
+    the documented held-out comparison, where it is 0.7-1.6 mm closer on each of 10
+    episodes): a closer center, T error within 2x, no collision, no termination."""
+    from swarm_env.rl.evaluate import compare
+
+    res = compare(
+        "EnergeticSwarm-v0", ["expert", str(RANDOMIZED)], tmp_path, episodes=1, seed=200,
+        env_kwargs={"domain_randomization": True}, plot=False, transfer=False,
+    )  # fmt: skip
+    expert, model = res.records["expert"], res.records[str(RANDOMIZED)]
+    assert not model[0].metrics["terminated"] and model[0].metrics["collisions"] == 0
+    assert _mean(model, "center_rmse") < _mean(expert, "center_rmse")
+    assert _mean(model, "temperature_error") <= 2.0 * _mean(expert, "temperature_error")
+
+
+@pytest.mark.slow
 def test_compare_command_from_a_checkout(tmp_path, monkeypatch):
     """The documented command: one comparison.csv row per policy, named by its file."""
     monkeypatch.chdir(ROOT)
@@ -97,8 +135,12 @@ def test_shipped_models_are_found_by_name():
     """Outside a checkout the models are package data: named, not given by path."""
     from swarm_env.rl.policies import parse_policies, shipped_model_path, shipped_models
 
-    assert shipped_models() == ["ppo-pointmass-residual", "ppo-pointmass-virtual"]
-    for path in (VIRTUAL, RESIDUAL):
+    assert shipped_models() == [
+        "ppo-pointmass-residual",
+        "ppo-pointmass-virtual",
+        "ppo-robots-randomized-residual",
+    ]
+    for path in (VIRTUAL, RESIDUAL, RANDOMIZED):
         found = shipped_model_path(path.stem)
         assert found.name == path.name and found.read_bytes() == path.read_bytes()
     specs = parse_policies("expert,ppo-pointmass-virtual,ppo-pointmass-residual")

@@ -28,7 +28,7 @@ from swarm_env.output.recording import Recorder, RunResult, swarm_metrics, write
 from swarm_env.scenarios.wmr_circle import WmrConfig, build_two_loop
 from swarm_env.validation import choice, integer
 
-__all__ = ["VIDEO_FORMATS", "run_wmr_circle", "wmr_metrics"]
+__all__ = ["VIDEO_FORMATS", "robot_outputs", "run_wmr_circle", "wmr_metrics"]
 
 VIDEO_FORMATS = ("mp4", "gif")
 
@@ -338,6 +338,19 @@ def _config_dict(config: WmrConfig) -> dict[str, Any]:
     }
 
 
+def robot_outputs(series: dict[str, np.ndarray], config: WmrConfig) -> dict[str, np.ndarray]:
+    """The robots' T and J beside their targets per tick (what ``outputs.png`` draws):
+    J_des per tick where failures retarget it to the remaining members' share."""
+    n = len(series["t"])
+    out = dict(series, temperature=series["robot_temperature"])
+    out["potential"] = series["robot_potential"]
+    out["temperature_ref"] = np.full(n, config.temperature_target)
+    out["potential_ref"] = np.asarray(
+        series.get("potential_target", np.full(n, config.potential_target)), dtype=float
+    )
+    return out
+
+
 def _write_outputs(result: RunResult, rec: Recorder, config: WmrConfig, out_dir: Path, video):
     from swarm_env.output.plots import plot_inputs, plot_outputs, plot_paths
 
@@ -346,12 +359,12 @@ def _write_outputs(result: RunResult, rec: Recorder, config: WmrConfig, out_dir:
     rec.save(out_dir / "series.npz")
     result.files = {"metrics": str(out_dir / "metrics.json")}
     if len(rec):
-        series_tj = dict(series, temperature=series["robot_temperature"])
-        series_tj["potential"] = series["robot_potential"]
-        series_tj["temperature_ref"] = np.full(len(rec), config.temperature_target)
-        series_tj["potential_ref"] = np.full(len(rec), config.potential_target)
         result.files["outputs_plot"] = str(
-            plot_outputs(series_tj, out_dir / "outputs.png", title="wmr-circle: T and J (robots)")
+            plot_outputs(
+                robot_outputs(series, config),
+                out_dir / "outputs.png",
+                title="wmr-circle: T and J (robots)",
+            )
         )
         result.files["inputs_plot"] = str(
             plot_inputs(series, out_dir / "inputs.png", title="wmr-circle: member forces u")
