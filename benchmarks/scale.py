@@ -67,6 +67,9 @@ def _replay(record: list, num_members: int, dim: int = 2) -> dict[str, float]:
     from swarm_env.allocation import QPAllocator, allocate
 
     k = num_members * dim
+    warm = QPAllocator(dim + 2, k)  # a pass untimed: the box-only kernel's first call
+    for B, nu, bound in record:  # loads or compiles it (numba, ~0.3 s)
+        warm.solve(B, nu, -bound, bound)
     qp = QPAllocator(dim + 2, k)
     t0 = time.perf_counter()
     for B, nu, bound in record:
