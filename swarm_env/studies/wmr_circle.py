@@ -47,10 +47,8 @@ def wmr_metrics(series: dict[str, np.ndarray], config: WmrConfig, body_radius: f
     )
     if model.get("steps", 0) == 0:
         return model
-    robots = dict(series, temperature=series["robot_temperature"])
-    robots["potential"] = series["robot_potential"]
     m = swarm_metrics(
-        robots,
+        robot_outputs(series, config),
         temperature_target=config.temperature_target,
         potential_target=config.potential_target,
     )
