@@ -155,9 +155,12 @@ def test_traction_rows_bound_forward_and_braking_acceleration_less_while_turning
     a_free = rng.normal(scale=2.0, size=(5, 2))
     gain = rng.uniform(0.5, 2.0, 5)
     cfg = SafetyConfig(forward=5.0, turn_coupling=0.7)
-    G, h = traction_rows(v, a_free, gain, cfg)
+    G, h, ids = traction_rows(v, a_free, gain, cfg)
     G = G.toarray()
     assert G.shape == (16, 10)  # four rows for each of the four moving members
+    # a row's id names its member and sign pair: distinct, and the member is its columns'
+    assert np.unique(ids).size == 16
+    np.testing.assert_array_equal(np.abs(G).argmax(axis=1) // 2, ids % 5)
     t = v / np.linalg.norm(v, axis=1)[:, None]
     n = np.stack([-t[:, 1], t[:, 0]], axis=1)
     for _ in range(200):
@@ -296,8 +299,9 @@ def test_speed_rows_are_the_speed_barriers_first_order_condition():
     a_free = rng.normal(scale=2.0, size=(m, 2))
     gain = rng.uniform(0.5, 2.0, m)
     cfg = SafetyConfig(speed=6.0, min_speed=1.0, speed_rate=5.0)
-    G, h = speed_rows(v, a_free, gain, cfg, reach=np.inf)
+    G, h, ids = speed_rows(v, a_free, gain, cfg, reach=np.inf)
     assert G.shape == (2 * m, 2 * m)  # both limits of every member (unbounded reach)
+    np.testing.assert_array_equal(ids, np.arange(2 * m))  # limit * M + member
     G = G.toarray()
     for _ in range(50):
         u = rng.normal(scale=3.0, size=(m, 2))

@@ -151,22 +151,56 @@ def replace_violation(result: AllocationResult, rows) -> AllocationResult:
     )  # fmt: skip
 
 
-def normalised_rows(rows: tuple[np.ndarray, np.ndarray] | None):
+def as_row_ids(row_ids: object, h: object) -> np.ndarray | None:
+    """Row ids (integers, one per row of ``h``) for the rows :func:`as_rows` keeps (those
+    with a finite ``h``); None without ids."""
+    if row_ids is None:
+        return None
+    hv = np.asarray(h, dtype=float).reshape(-1)
+    ids = np.asarray(row_ids)
+    if ids.shape != hv.shape or not np.issubdtype(ids.dtype, np.integer):
+        raise InvalidValueError(
+            f"row_ids must be an integer array with one id per row of h ({hv.shape[0]}); "
+            f"got dtype {ids.dtype} and shape {ids.shape}"
+        )
+    return ids.astype(np.int64)[np.isfinite(hv)]
+
+
+def normalised_rows(rows: tuple[np.ndarray, np.ndarray] | None, ids: np.ndarray | None = None):
     """Rows scaled to unit norm (an exact reformulation); zero rows are kept only if
-    they cannot hold (``0 <= h`` fails), as the least-violation LP must then see them."""
+    they cannot hold (``0 <= h`` fails), as the least-violation LP must then see them.
+    With ``ids`` (one per row), returns ``(rows, ids of the rows kept)``."""
+    if ids is not None:
+        out = normalised_rows(rows)
+        if out is None or rows is None or out[1].shape[0] == rows[1].shape[0]:
+            return out, (None if out is None else ids)
+        norms = _row_norms(rows[0])
+        keep = (norms > 1e-12 * max(1.0, float(norms.max(initial=0.0)))) | (rows[1] < 0)
+        return out, ids[keep]
     if rows is None:
         return None
     G, h = rows
     if sp.issparse(G):
-        norms = np.sqrt(np.asarray(G.multiply(G).sum(axis=1)).ravel())
-        keep = norms > 1e-12 * max(1.0, float(norms.max()))
+        # per-row sums of squares straight from the CSR arrays (scipy's row sums and
+        # diagonal products cost ten times the arithmetic at a few hundred rows)
+        if not G.has_canonical_format:  # duplicate entries would spoil the sums
+            G = G.copy()
+            G.sum_duplicates()
+        counts = np.diff(G.indptr)
+        norms = _row_norms(G)
+        keep = norms > 1e-12 * max(1.0, float(norms.max(initial=0.0)))
         keep |= h < 0  # a zero row that cannot hold must be seen
         if not keep.any():
             return None
         norms = np.where(keep & (norms > 0), norms, 1.0)
-        idx = np.flatnonzero(keep)
-        return sp.diags(1.0 / norms[idx]) @ G[idx], h[idx] / norms[idx]
-    norms = np.sqrt((G * G).sum(axis=1))
+        if not keep.all():
+            idx = np.flatnonzero(keep)
+            G, h, norms, counts = G[idx], h[idx], norms[idx], np.diff(G[idx].indptr)
+        scaled = sp.csr_matrix(
+            (G.data * np.repeat(1.0 / norms, counts), G.indices, G.indptr), shape=G.shape
+        )
+        return scaled, h / norms
+    norms = _row_norms(G)
     if norms.min() > 1e-12 * max(1.0, norms.max()):
         return G / norms[:, None], h / norms
     zero = norms <= 1e-12 * max(1.0, float(norms.max()))
@@ -176,3 +210,11 @@ def normalised_rows(rows: tuple[np.ndarray, np.ndarray] | None):
     norms = np.where(zero, 1.0, norms)
     G, h, norms = G[keep], h[keep], norms[keep]
     return G / norms[:, None], h / norms
+
+
+def _row_norms(G) -> np.ndarray:
+    """Euclidean norm of every row of ``G`` (dense, or CSR in canonical format)."""
+    if not sp.issparse(G):
+        return np.sqrt((G * G).sum(axis=1))
+    rows_of = np.repeat(np.arange(G.shape[0]), np.diff(G.indptr))
+    return np.sqrt(np.bincount(rows_of, weights=G.data * G.data, minlength=G.shape[0]))

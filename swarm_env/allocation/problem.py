@@ -89,6 +89,8 @@ class AllocationProblem:
         reachable projection of ``nu`` (default ``nu``).
     slack : float
         ``max|nu - target|``: how much a residual bound on ``target`` may lose on ``nu``.
+    row_ids : (r,) int array or None
+        A name for each row of ``rows`` that stays the same across calls (warm starts).
     """
 
     B: np.ndarray
@@ -100,6 +102,7 @@ class AllocationProblem:
     start: np.ndarray | None = None
     target: np.ndarray = None  # type: ignore[assignment]  # nu when not given
     slack: float = 0.0
+    row_ids: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.target is None:
@@ -111,7 +114,7 @@ class AllocationProblem:
 
     def without_rows(self) -> AllocationProblem:
         """The box-bounded problem (this one if it has no rows)."""
-        return self if self.rows is None else self.replace(rows=None)
+        return self if self.rows is None else self.replace(rows=None, row_ids=None)
 
     @property
     def row_tol(self) -> float:

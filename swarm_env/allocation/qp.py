@@ -12,6 +12,7 @@ from swarm_env.allocation.checks import (
     as_bounds,
     as_matrix,
     as_positive,
+    as_row_ids,
     as_rows,
     as_vector,
     normalised_rows,
@@ -32,6 +33,7 @@ from swarm_env.allocation.result import (
     replace_status,
 )
 from swarm_env.allocation.row_paths import RowPaths
+from swarm_env.allocation.rows_kernel import available as rows_kernel_available
 from swarm_env.validation import integer, positive_float
 
 __all__ = ["QPAllocator"]
@@ -151,6 +153,7 @@ class QPAllocator(RowPaths):
         self._y: np.ndarray | None = None  # dual multipliers of B's rows (warm start)
         self._fb_y: np.ndarray | None = None  # the same for the relaxed problem
         self._box_warm = False  # the next box-only call starts from _y (step 2)
+        self._mu: tuple | None = None  # sparse rows' warm start: (ids, mu, y)
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -174,6 +177,7 @@ class QPAllocator(RowPaths):
         *,
         G: object = None,
         h: object = None,
+        row_ids: object = None,
     ) -> AllocationResult:
         """Allocate ``u`` for one ``(B, nu)``.
 
@@ -187,6 +191,10 @@ class QPAllocator(RowPaths):
             Bounds on ``u`` (``None`` or ``+-inf`` for none).
         G, h : array_like of shape (r, num_inputs) and (r,), optional
             Hard inequality rows ``G u <= h`` (``h = +inf`` disables a row).
+        row_ids : array_like of int, shape (r,), optional
+            A name for each row that stays the same across calls (a pair of members, a
+            member's grip side): with sparse rows, a row seen on the last call starts
+            from its multiplier there.
 
         Returns
         -------
@@ -202,8 +210,13 @@ class QPAllocator(RowPaths):
         B = as_matrix(B, shape=(m, k))
         nu = as_vector(nu, "nu", m, "num_outputs")
         lo, hi = as_bounds(lower, upper, k)
-        rows = normalised_rows(as_rows(G, h, k))
-        p = AllocationProblem(B, nu, lo, hi, tolerance(self.tol, nu), rows)
+        ids = as_row_ids(row_ids, h) if G is not None else None
+        rows = as_rows(G, h, k)
+        if ids is None:
+            rows = normalised_rows(rows)
+        else:
+            rows, ids = normalised_rows(rows, ids)
+        p = AllocationProblem(B, nu, lo, hi, tolerance(self.tol, nu), rows, row_ids=ids)
 
         boxed = bool(np.isfinite(lo).any() or np.isfinite(hi).any())
         if rows is None and boxed and self._box_warm:  # last call's multipliers first
@@ -237,6 +250,9 @@ class QPAllocator(RowPaths):
             # Nothing active at the unconstrained optimum => it is the QP optimum.
             self._ws = None
             return AllocationResult(u_p, "optimal", res_p, 0, "pinv", True)
+        sparse_rows = rows is not None and sp.issparse(rows[0])
+        if sparse_rows and not rank_deficient and self.dual and rows_kernel_available():
+            return self._sparse_dual(p)
         if rows is None and not rank_deficient and self.dual and kernel_available():
             found = self._kernel(p)
             if found is not None:

@@ -14,6 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from swarm_env.allocation.active_set import active_set
+from swarm_env.allocation.box_kernel import box_dual
 from swarm_env.allocation.checks import dense
 from swarm_env.allocation.dual import rows_dual
 from swarm_env.allocation.fallback import relaxed_rows_solve
@@ -21,6 +22,7 @@ from swarm_env.allocation.lp import min_residual_lp
 from swarm_env.allocation.pinv import within
 from swarm_env.allocation.problem import TOLERANCES, AllocationProblem
 from swarm_env.allocation.result import AllocationResult
+from swarm_env.allocation.rows_kernel import rows_dual_sparse
 
 __all__ = ["RowPaths"]
 
@@ -46,6 +48,43 @@ class RowPaths:
         r, viol = p.residual(sol.u), p.violation(sol.u)
         ok = r <= p.tol and viol <= p.row_tol
         return AllocationResult(sol.u, "optimal", r, sol.iterations, "dual", ok, viol)
+
+    def _sparse_dual(self, p: AllocationProblem) -> AllocationResult:
+        """Sparse rows (a large swarm) by the compiled duals: the box alone first (its
+        optimum is the answer when it meets every row; its infeasibility is the
+        problem's), then every row at once (:mod:`.rows_kernel`), warm-started from the
+        last call's multipliers of the rows with the same ids. The elastic QP settles
+        what the dual leaves open; a proof that the rows override ``B u = nu`` goes to the
+        relaxation."""
+        w, lo, hi, ids = self.weights, p.lo, p.hi, p.row_ids
+        G, h = p.rows
+        box = box_dual(p.B, p.nu, w, lo, hi, self._y, tol=0.5 * p.tol)
+        self._box_warm, self._ws = False, None
+        self._y = box.y if box.status == "converged" else None
+        if box.status == "infeasible":  # no B u = nu in the box: the relaxation
+            return self._fallback(p.replace(start=box.u), box.iterations)
+        if box.status == "converged" and not (G @ box.u - h > p.row_tol).any():
+            self._mu = None
+            r = p.residual(box.u)
+            return AllocationResult(
+                box.u, "optimal", r, box.iterations, "dual", r <= p.tol, p.violation(box.u)
+            )
+        y0, mu0 = _row_start(self._mu, ids)
+        sol = rows_dual_sparse(
+            p.B, p.nu, w, lo, hi, G, h, self._y if y0 is None else y0, mu0,
+            tol=0.5 * p.tol, row_tol=0.1 * p.row_tol,
+        )  # fmt: skip
+        iters = box.iterations + sol.iterations
+        if sol.status == "converged":
+            bound = np.flatnonzero(sol.mu < 0.0)
+            self._mu = None if ids is None else (*_sorted(ids[bound], sol.mu[bound]), sol.y)
+            r, viol = p.residual(sol.u), p.violation(sol.u)
+            ok = r <= p.tol and viol <= p.row_tol
+            return AllocationResult(sol.u, "optimal", r, iters, "dual", ok, viol)
+        self._mu = None
+        if sol.status == "infeasible":  # the rows override B u = nu
+            return self._fallback(p, iters, box_ok=box.status == "converged")
+        return self._elastic(p)
 
     def _elastic(self, p: AllocationProblem) -> AllocationResult:
         """Sparse rows, the box alone allowing ``B u = nu``: one elastic QP settles it (its
@@ -79,7 +118,7 @@ class RowPaths:
         iters = 0
         box: dict[str, bool] = {} if box_ok is None else {"ok": box_ok}  # the same each round
         for _ in range(_MAX_ROUNDS):
-            sub = p.replace(rows=(dense(G[use]), h[use]) if use.any() else None)
+            sub = p.replace(rows=(dense(G[use]), h[use]) if use.any() else None, row_ids=None)
             if fallback:
                 res = self._fallback(sub, 0, box_ok=False)
             elif sub.rows is None:
@@ -137,3 +176,20 @@ class RowPaths:
                 if box is not None:
                     box["ok"] = box_ok
         return self._fallback(p, iters, box_ok=box_ok)
+
+
+def _sorted(ids: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(ids, values)`` ordered by id (for :func:`numpy.searchsorted`)."""
+    order = np.argsort(ids, kind="stable")
+    return ids[order], values[order]
+
+
+def _row_start(state: tuple | None, ids: np.ndarray | None):
+    """The multipliers ``(y, mu)`` a warm ``state`` (``(ids, mu, y)`` of the last call)
+    gives the rows named ``ids`` (zero for new rows), or Nones (no state, or no row with a
+    nonzero multiplier on the last call)."""
+    if ids is None or state is None or state[0].size == 0:
+        return None, None
+    known, mu, y = state
+    at = np.minimum(np.searchsorted(known, ids), known.size - 1)
+    return y, np.where(known[at] == ids, mu[at], 0.0)

@@ -328,7 +328,8 @@ def traction_rows(
 
     Returns
     -------
-    (G, h) with ``G`` (4 M', M n) sparse (CSR; dense with ``dense``), or None when no member
+    (G, h, ids) with ``G`` (4 M', M n) sparse (CSR; dense with ``dense``) and each row's
+    id ``sign pair * M + member`` (the same row on every call), or None when no member
     moves faster than 0.3 m/s.
     """
     m, n = v.shape
@@ -349,7 +350,7 @@ def traction_rows(
     cols = members[:, None] * n + np.arange(n)
     G = _matrix(cols, gain[members][:, None] * dirs, m * n, dense)
     h = config.forward - np.einsum("pk,pk->p", dirs, a_free[members])
-    return G, h
+    return G, h, np.repeat(np.arange(4), moving.size) * m + members
 
 
 def speed_rows(
@@ -377,8 +378,8 @@ def speed_rows(
 
     Returns
     -------
-    (G, h) with ``G`` (r, M n) sparse (a row per member and limit it can reach; dense with
-    ``dense``), or None.
+    (G, h, ids) with ``G`` (r, M n) sparse (a row per member and limit it can reach; dense
+    with ``dense``) and each row's id ``limit * M + member``, or None.
     """
     m, n = v.shape
     speed = np.sqrt(np.einsum("ij,ij->i", v, v))
@@ -391,11 +392,12 @@ def speed_rows(
         parts.append((1.0, rate * (config.speed**2 - speed**2) / (2.0 * sv)))
     if config.min_speed is not None:
         parts.append((-1.0, rate * (speed**2 - config.min_speed**2) / (2.0 * sv)))
-    rows, dirs, limits = [], [], []
+    rows, dirs, limits, ids = [], [], [], []
     for sign, limit in parts:
         # sign t . a <= |t|_1 reach: rows with a larger limit cannot bind
         keep = np.flatnonzero(moving & (np.abs(t).sum(axis=1) * reach > limit))
         rows.append(keep)
+        ids.append((0 if sign > 0 else 1) * m + keep)
         dirs.append(sign * t[keep])
         limits.append(limit[keep])
     if not parts or sum(r.size for r in rows) == 0:
@@ -403,4 +405,4 @@ def speed_rows(
     keep, d, limit = np.concatenate(rows), np.concatenate(dirs), np.concatenate(limits)
     cols = keep[:, None] * n + np.arange(n)
     G = _matrix(cols, gain[keep][:, None] * d, m * n, dense)
-    return G, limit - np.einsum("pk,pk->p", d, a_free[keep])
+    return G, limit - np.einsum("pk,pk->p", d, a_free[keep]), np.concatenate(ids)

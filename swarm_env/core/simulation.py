@@ -301,7 +301,8 @@ class SwarmSimulation:
         """The allocation with the barrier rows and acceleration limits of ``safety``."""
         model, cfg = self.model, self.safety
         assert cfg is not None and self._qp is not None
-        k = model.num_members * model.dim
+        M = model.num_members
+        k = M * model.dim
         limit = np.inf if bound is None else bound
         lo, hi = np.full(k, -limit), np.full(k, limit)
         a_free = free_acceleration(
@@ -328,13 +329,23 @@ class SwarmSimulation:
                 self.x, self.v, a_free, model.gain, self.obstacles, cfg, lo, hi, dense
             )
             lanes = self._lane_rows(a_free, cfg, lo, hi, dense)
-        blocks = [b[:2] for b in (found, traction, speed, fixed, lanes) if b is not None]
+        found = None if found is None else (*found[:2], found[2][:, 0] * M + found[2][:, 1])
+        kinds = (found, traction, speed, fixed, lanes)
+        blocks = [(kind, b) for kind, b in enumerate(kinds) if b is not None]
         if not blocks:
             return self._qp.solve(ev.effectiveness, nu, lo, hi), 0
         stack = np.vstack if dense else lambda parts: sp.vstack(parts, format="csr")
-        G = stack([b[0] for b in blocks]) if len(blocks) > 1 else blocks[0][0]
-        h = np.concatenate([b[1] for b in blocks])
-        return self._qp.solve(ev.effectiveness, nu, lo, hi, G=G, h=h), pairs
+        G = stack([b[0] for _, b in blocks]) if len(blocks) > 1 else blocks[0][1][0]
+        h = np.concatenate([b[1] for _, b in blocks])
+        ids = None
+        if not dense:
+            # a name per row, the same on every tick (the sparse rows' dual starts from
+            # the last tick's multipliers): kind * M^2 + the row's id within its kind
+            ids = np.concatenate([
+                kind * M * M + (b[2] if len(b) > 2 else np.arange(b[1].shape[0]))
+                for kind, b in blocks
+            ])  # fmt: skip
+        return self._qp.solve(ev.effectiveness, nu, lo, hi, G=G, h=h, row_ids=ids), pairs
 
     def _lane_rows(self, a_free, cfg, lo, hi, dense):
         """The obstacles' lanes through the swarm (:func:`~.obstacles.lane_rows`)."""
