@@ -308,7 +308,8 @@ def bench_safety(
 def _bench_safety_size(M: int, steps: int) -> dict[str, float | int | str]:
     problems, ticks = _safety_rollout(M, steps)
     m, k = problems[0][0].shape
-    safe, plain = QPAllocator(m, k), QPAllocator(m, k)
+    # as the simulation builds it: rows on one member's two forces eliminated per member
+    safe, plain = QPAllocator(m, k, block=2), QPAllocator(m, k)
     safe_t, safe_res = _time_calls(
         lambda i: safe.solve(
             *problems[i][:4], G=problems[i][4], h=problems[i][5], row_ids=problems[i][6]

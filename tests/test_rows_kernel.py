@@ -48,10 +48,11 @@ def _feasible(seed: int):
     return B, nu, lo, hi, G, h
 
 
-def _solve(B, nu, lo, hi, G, h, y0=None, mu0=None):
+def _solve(B, nu, lo, hi, G, h, y0=None, mu0=None, block=2):
     return rows_dual_sparse(
-        B, nu, np.ones(K), lo, hi, G, h, y0, mu0, tol=1e-9, row_tol=1e-10, max_iter=60
-    )
+        B, nu, np.ones(K), lo, hi, G, h, y0, mu0, tol=1e-9, row_tol=1e-10, block=block,
+        max_iter=60,
+    )  # fmt: skip
 
 
 @pytest.mark.parametrize("seed", range(8))
@@ -79,6 +80,19 @@ def test_the_dual_answer_meets_the_kkt_conditions_and_is_the_interior_point_opti
     np.testing.assert_allclose(u, ref.u, atol=1e-6)
     if sol.exact:  # the active set's exact solution: B u = nu to rounding
         assert np.abs(B @ u - nu).max() <= 1e-11 * max(1.0, np.abs(nu).max())
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_eliminating_each_members_rows_changes_the_work_not_the_answer(seed):
+    """Newton steps with the one-member rows eliminated member by member (block 2) and
+    with every row in one dense system (block 1): the same iterates to rounding."""
+    B, nu, lo, hi, G, h = _feasible(seed)
+    members = _solve(B, nu, lo, hi, G, h, block=2)
+    dense = _solve(B, nu, lo, hi, G, h, block=1)
+    assert members.status == dense.status == "converged"
+    assert members.iterations == dense.iterations
+    np.testing.assert_allclose(members.u, dense.u, atol=1e-9)
+    np.testing.assert_allclose(members.mu, dense.mu, atol=1e-7 * max(1.0, np.abs(dense.mu).max()))
 
 
 @pytest.mark.parametrize("seed", range(4))

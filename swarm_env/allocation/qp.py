@@ -102,6 +102,10 @@ class QPAllocator(RowPaths):
         pinv singular-value cutoff, see :data:`PINV_RCOND`.
     dual : bool, optional
         Step 3 (the box by its dual); False goes from step 2 to OSQP, as for comparison.
+    block : int, optional
+        Inputs per member (the swarm's dimension ``n``): with sparse rows, the rows on
+        one member's inputs are eliminated member by member in the dual's Newton steps
+        (:mod:`.rows_kernel`); the answer does not depend on it, only the work does.
 
     Notes
     -----
@@ -125,6 +129,7 @@ class QPAllocator(RowPaths):
         max_iter: int = 1000,
         rcond: float = PINV_RCOND,
         dual: bool = True,
+        block: int = 1,
     ) -> None:
         self.num_outputs = m = integer("num_outputs", num_outputs, 1)
         self.num_inputs = k = integer("num_inputs", num_inputs, 1)
@@ -134,6 +139,7 @@ class QPAllocator(RowPaths):
         self.rcond = positive_float("rcond", rcond)
         self.max_iter = integer("max_iter", max_iter, 1)
         self.dual = bool(dual)
+        self.block = integer("block", block, 1)
         if weights is None:
             self.weights = np.ones(k)
             self._dsqrt: np.ndarray | None = None

@@ -72,7 +72,7 @@ class RowPaths:
         y0, mu0 = _row_start(self._mu, ids)
         sol = rows_dual_sparse(
             p.B, p.nu, w, lo, hi, G, h, self._y if y0 is None else y0, mu0,
-            tol=0.5 * p.tol, row_tol=0.1 * p.row_tol,
+            tol=0.5 * p.tol, row_tol=0.1 * p.row_tol, block=self.block,
         )  # fmt: skip
         iters = box.iterations + sol.iterations
         if sol.status == "converged":

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from swarm_env.errors import CallOrderError
+from swarm_env.errors import CallOrderError, InvalidValueError
 
 __all__ = ["RowsDual", "rows_dual_sparse"]
 
@@ -167,12 +167,11 @@ def _system(B, winv, z, lo, hi, ptr, idx, val, rows, grad, ws):
     return H, g, trace
 
 
-def _solve(H, ridge, g, out, L):
-    """``(H + ridge I) out = g`` by Cholesky (``H`` symmetric positive semi-definite);
-    False if a pivot is not positive (singular without a large enough ridge)."""
-    q = g.shape[0]
+def _factor(H, shift, L, q):
+    """``L L' = H + shift I`` over the leading ``q`` rows and columns (Cholesky, ``H``
+    symmetric positive semi-definite); False if a pivot is not positive."""
     for j in range(q):
-        s = H[j, j] + ridge
+        s = H[j, j] + shift
         for p in range(j):
             s -= L[j, p] * L[j, p]
         if not s > 1e-300:
@@ -184,6 +183,11 @@ def _solve(H, ridge, g, out, L):
             for p in range(j):
                 t -= L[i, p] * L[j, p]
             L[i, j] = t / d
+    return True
+
+
+def _back(L, g, out, q):
+    """``out = (L L')^-1 g`` over the leading ``q`` entries."""
     for i in range(q):
         t = g[i]
         for p in range(i):
@@ -194,6 +198,219 @@ def _solve(H, ridge, g, out, L):
         for p in range(i + 1, q):
             t -= L[p, i] * out[p]
         out[i] = t / L[i, i]
+
+
+def _solve(H, shift, g, out, L):
+    """``(H + shift I) out = g`` by Cholesky; False if ``H + shift I`` is not positive
+    definite (singular without a large enough ridge)."""
+    q = g.shape[0]
+    if not _factor(H, shift, L, q):
+        return False
+    _back(L, g, out, q)
+    return True
+
+
+def _trace(B, winv, z, lo, hi, ptr, idx, val, rows):
+    """The trace of the Newton system's matrix (its ridge's scale)."""
+    m, k = B.shape
+    t = 0.0
+    for j in range(k):
+        if lo[j] < z[j] < hi[j]:
+            for i in range(m):
+                t += B[i, j] * B[i, j] * winv[j]
+    for loc in range(rows.shape[0]):
+        p = rows[loc]
+        for e in range(ptr[p], ptr[p + 1]):
+            j = idx[e]
+            if lo[j] < z[j] < hi[j]:
+                t += val[e] * val[e] * winv[j]
+    return t
+
+
+def _group_block(B, winv, z, lo, hi, ptr, idx, val, a, block, sel, s, near, t0, grad, shift, buf):
+    """Group ``a``'s part of the Newton system, into the buffers ``buf``: ``Hs = G_S W^-1
+    G_S' + shift I`` over its ``s`` single-group rows ``sel``, ``Hst`` their coupling to
+    ``B``'s rows and to the ``t0`` multi-group rows ``near`` touching it, and ``gs`` their
+    gradient; returns the number of rows coupled (``m + t0``)."""
+    local, dw, Gs, Ct, Hs, Hst, gs = buf
+    m, k = B.shape
+    c0 = a * block
+    c1 = min(k, c0 + block)
+    nf = 0
+    for j in range(c0, c1):
+        local[j - c0] = -1
+        if lo[j] < z[j] < hi[j]:
+            local[j - c0] = nf
+            dw[nf] = winv[j]
+            nf += 1
+    t = m + t0
+    for i in range(s):
+        for c in range(nf):
+            Gs[i, c] = 0.0
+    for i in range(t):
+        for c in range(nf):
+            Ct[i, c] = 0.0
+    for j in range(c0, c1):
+        c = local[j - c0]
+        if c >= 0:
+            for i in range(m):
+                Ct[i, c] = B[i, j]
+    for loc in range(s):
+        p = sel[loc]
+        gs[loc] = grad[m + p]
+        for e in range(ptr[p], ptr[p + 1]):
+            c = local[idx[e] - c0]
+            if c >= 0:
+                Gs[loc, c] += val[e]
+    for loc in range(t0):
+        p = near[loc]
+        for e in range(ptr[p], ptr[p + 1]):
+            j = idx[e]
+            if c0 <= j < c1 and local[j - c0] >= 0:
+                Ct[m + loc, local[j - c0]] += val[e]
+    for a_ in range(s):
+        for b_ in range(s):
+            Hs[a_, b_] = 0.0
+        for b_ in range(t):
+            Hst[a_, b_] = 0.0
+        for c in range(nf):
+            ga = Gs[a_, c] * dw[c]
+            if ga != 0.0:
+                for b_ in range(s):
+                    Hs[a_, b_] += ga * Gs[b_, c]
+                for b_ in range(t):
+                    Hst[a_, b_] += ga * Ct[b_, c]
+        Hs[a_, a_] += shift
+    return t
+
+
+def _newton_step(B, winv, z, lo, hi, ptr, idx, val, rows, grad, shift, block, ws, step):
+    """The Newton step ``(H + shift I) step = g`` over ``B``'s rows and ``rows``, with the
+    rows that touch one group of ``block`` columns (a member's grip and speed rows)
+    eliminated group by group: ``H`` restricted to them is block diagonal, so only the
+    rows that couple groups (barriers between two members) and ``B``'s rows are left in
+    one dense system, whatever the number of members at their grip limit. False if a
+    block or the reduced system is not positive definite."""
+    m, k = B.shape
+    nr = rows.shape[0]
+    ngroups = (k + block - 1) // block
+    group = np.empty(nr, np.int64)
+    npair = 0
+    for loc in range(nr):
+        p = rows[loc]
+        g0 = idx[ptr[p]] // block if ptr[p + 1] > ptr[p] else -1
+        for e in range(ptr[p], ptr[p + 1]):
+            if idx[e] // block != g0:
+                g0 = -1
+                break
+        group[loc] = g0
+        if g0 < 0:
+            npair += 1
+    pair_rows, pair_loc = np.empty(npair, np.int64), np.empty(npair, np.int64)
+    count = np.zeros(ngroups + 1, np.int64)  # single rows per group
+    tcount = np.zeros(ngroups + 1, np.int64)  # multi-group rows touching each group
+    c = 0
+    for loc in range(nr):
+        if group[loc] >= 0:
+            count[group[loc] + 1] += 1
+        else:
+            p = rows[loc]
+            pair_rows[c], pair_loc[c] = p, loc
+            c += 1
+            last = -1
+            for e in range(ptr[p], ptr[p + 1]):  # columns sorted: groups in order
+                a = idx[e] // block
+                if a != last:
+                    tcount[a + 1] += 1
+                    last = a
+    for a in range(ngroups):
+        count[a + 1] += count[a]
+        tcount[a + 1] += tcount[a]
+    singles, fill = np.empty(nr - npair, np.int64), count[:-1].copy()
+    for loc in range(nr):
+        if group[loc] >= 0:
+            singles[fill[group[loc]]] = loc
+            fill[group[loc]] += 1
+    touch, tfill = np.empty(tcount[ngroups], np.int64), tcount[:-1].copy()
+    for c in range(npair):
+        p = pair_rows[c]
+        last = -1
+        for e in range(ptr[p], ptr[p + 1]):
+            a = idx[e] // block
+            if a != last:
+                touch[tfill[a]] = c
+                tfill[a] += 1
+                last = a
+    H, g, _ = _system(B, winv, z, lo, hi, ptr, idx, val, pair_rows, grad, ws)
+    q = m + npair
+    s_max, t_max = 1, m
+    for a in range(ngroups):
+        s_max = max(s_max, count[a + 1] - count[a])
+        t_max = max(t_max, m + tcount[a + 1] - tcount[a])
+    buf = (np.empty(block, np.int64), np.empty(block), np.empty((s_max, block)),
+           np.empty((t_max, block)), np.empty((s_max, s_max)), np.empty((s_max, t_max)),
+           np.empty(s_max))  # fmt: skip
+    Hs, Hst, gs = buf[4], buf[5], buf[6]
+    sel, near_rows, T = (
+        np.empty(s_max, np.int64),
+        np.empty(t_max, np.int64),
+        np.empty(t_max, np.int64),
+    )
+    X, Ls = np.empty((s_max, t_max + 1)), np.empty((s_max, s_max))
+    col, x = np.empty(s_max), np.empty(s_max)
+    dT = np.empty(q)
+    for sweep in range(2):  # the Schur complement, then the eliminated rows' steps
+        if sweep == 1:
+            if not _solve(H, shift, g, dT, np.empty((q, q))):
+                return False
+            for i in range(m):
+                step[i] = dT[i]
+            for c in range(npair):
+                step[m + pair_loc[c]] = dT[m + c]
+        for a in range(ngroups):
+            s = count[a + 1] - count[a]
+            if s == 0:
+                continue
+            for i in range(s):
+                sel[i] = rows[singles[count[a] + i]]
+            t0 = tcount[a + 1] - tcount[a]
+            for i in range(t0):
+                near_rows[i] = pair_rows[touch[tcount[a] + i]]
+            t = _group_block(
+                B, winv, z, lo, hi, ptr, idx, val, a, block, sel, s, near_rows, t0, grad,
+                shift, buf,
+            )  # fmt: skip
+            for i in range(m):  # the block's coupled rows in the reduced system
+                T[i] = i
+            for i in range(t0):
+                T[m + i] = m + touch[tcount[a] + i]
+            if not _factor(Hs, 0.0, Ls, s):
+                return False
+            if sweep == 0:  # H_TT -= Hst' Hs^-1 Hst, g_T -= Hst' Hs^-1 gs
+                for b_ in range(t + 1):
+                    for i in range(s):
+                        col[i] = Hst[i, b_] if b_ < t else gs[i]
+                    _back(Ls, col, x, s)
+                    for i in range(s):
+                        X[i, b_] = x[i]
+                for a_ in range(t):
+                    for b_ in range(t + 1):
+                        acc = 0.0
+                        for i in range(s):
+                            acc += Hst[i, a_] * X[i, b_]
+                        if b_ < t:
+                            H[T[a_], T[b_]] -= acc
+                        else:
+                            g[T[a_]] -= acc
+            else:  # the eliminated rows: Hs step_S = gs - Hst step_T
+                for i in range(s):
+                    acc = gs[i]
+                    for b_ in range(t):
+                        acc -= Hst[i, b_] * dT[T[b_]]
+                    col[i] = acc
+                _back(Ls, col, x, s)
+                for i in range(s):
+                    step[m + singles[count[a] + i]] = x[i]
     return True
 
 
@@ -204,7 +421,9 @@ def _same_free(z, z2, lo, hi):
     return True
 
 
-def _rows_dual(B, nu, winv, w, lo, hi, ptr, idx, val, h, y, mu, tol_eq, tol_row, e_max, max_iter):
+def _rows_dual(
+    B, nu, winv, w, lo, hi, ptr, idx, val, h, y, mu, tol_eq, tol_row, e_max, max_iter, block
+):
     m, k = B.shape
     r = h.shape[0]
     nnz = idx.shape[0]
@@ -227,9 +446,8 @@ def _rows_dual(B, nu, winv, w, lo, hi, ptr, idx, val, h, y, mu, tol_eq, tol_row,
                     rows_buf[nr] = p
                     nr += 1
             rows = rows_buf[:nr]
-            H, g, _ = _system(B, winv, z, lo, hi, ptr, idx, val, rows, grad, ws)
-            step, work = np.empty(g.shape[0]), np.empty(H.shape)
-            if _solve(H, 0.0, g, step, work):
+            step = np.empty(m + nr)
+            if _newton_step(B, winv, z, lo, hi, ptr, idx, val, rows, grad, 0.0, block, ws, step):
                 for i in range(m):
                     ty[i] = y[i] + step[i]
                 for p in range(r):
@@ -251,7 +469,7 @@ def _rows_dual(B, nu, winv, w, lo, hi, ptr, idx, val, h, y, mu, tol_eq, tol_row,
         if it == max_iter:
             break
         # Bertsekas' epsilon-active set: multipliers within eps of 0 whose gradient
-        # pushes them up are held at their value; the others take the Newton step.
+        # pushes them up go to 0 (below); the others take the Newton step.
         big = 0.0
         for i in range(m):
             big = max(big, abs(y[i]))
@@ -267,13 +485,15 @@ def _rows_dual(B, nu, winv, w, lo, hi, ptr, idx, val, h, y, mu, tol_eq, tol_row,
                 rows_buf[nr] = p
                 nr += 1
         rows = rows_buf[:nr]
-        H, g, trace = _system(B, winv, z, lo, hi, ptr, idx, val, rows, grad, ws)
-        step, work = np.empty(g.shape[0]), np.empty(H.shape)
-        scale = max(trace / g.shape[0], 1e-300)
+        step = np.empty(m + nr)
+        scale = max(_trace(B, winv, z, lo, hi, ptr, idx, val, rows) / (m + nr), 1e-300)
         accepted = False
         t_value = value
         while ridge < 1e3:
-            if not _solve(H, ridge * scale, g, step, work):
+            shift = ridge * scale
+            if not _newton_step(
+                B, winv, z, lo, hi, ptr, idx, val, rows, grad, shift, block, ws, step
+            ):
                 ridge *= 100.0
                 continue
             alpha = 1.0
@@ -283,12 +503,16 @@ def _rows_dual(B, nu, winv, w, lo, hi, ptr, idx, val, h, y, mu, tol_eq, tol_row,
                     ty[i] = y[i] + alpha * step[i]
                     gain += grad[i] * alpha * step[i]
                 for p in range(r):
-                    tmu[p] = mu[p]
+                    # a held multiplier (within eps of 0, pushed up) moves to 0 with the
+                    # step, the projected gradient step of Bertsekas' method: held at
+                    # its value instead, a small one with slack would never leave
+                    tmu[p] = mu[p] * (1.0 - alpha)
+                    gain -= grad[m + p] * mu[p] * alpha
                 for loc in range(nr):
                     p = rows[loc]
                     t = min(mu[p] + alpha * step[m + loc], 0.0)
+                    gain += grad[m + p] * (t - mu[p] + mu[p] * alpha)
                     tmu[p] = t
-                    gain += grad[m + p] * (t - mu[p])
                 t_value = _evaluate(B, nu, winv, w, lo, hi, ptr, idx, val, h, ty, tmu, tz, tu, tg)
                 # sufficient increase, up to the rounding of D near its maximum
                 slack = 1e-12 * max(1.0, abs(value))
@@ -315,7 +539,12 @@ if njit is not None:
     _evaluate = njit(cache=True, nogil=True)(_evaluate)
     _errors = njit(cache=True, nogil=True)(_errors)
     _system = njit(cache=True, nogil=True)(_system)
+    _factor = njit(cache=True, nogil=True)(_factor)
+    _back = njit(cache=True, nogil=True)(_back)
     _solve = njit(cache=True, nogil=True)(_solve)
+    _trace = njit(cache=True, nogil=True)(_trace)
+    _group_block = njit(cache=True, nogil=True)(_group_block)
+    _newton_step = njit(cache=True, nogil=True)(_newton_step)
     _same_free = njit(cache=True, nogil=True)(_same_free)
     _compiled = njit(cache=True, nogil=True)(_rows_dual)
 else:  # pragma: no cover - numba missing
@@ -340,6 +569,7 @@ def rows_dual_sparse(
     *,
     tol: float | np.ndarray,
     row_tol: float,
+    block: int = 1,
     max_iter: int = 40,
 ) -> RowsDual:
     """The QP with sparse rows (module docstring): its optimum, or a proof that the box
@@ -364,12 +594,20 @@ def rows_dual_sparse(
     row_tol : float
         ... and every inequality row holds to ``row_tol`` (binding rows with a nonzero
         multiplier at their limit to ``row_tol``).
+    block : int
+        Columns per group (a member's forces: the swarm's dimension). Rows within one
+        group are eliminated group by group in each Newton step (same step, less work);
+        1 treats every row on two or more columns as coupling.
     max_iter : int
     """
     if _compiled is None:  # pragma: no cover - guarded by available()
         raise CallOrderError("numba is not installed: call rows_dual_sparse only if available()")
+    if int(block) < 1:
+        raise InvalidValueError(f"block must be a positive number of columns; got {block!r}")
     if not (sp.issparse(G) and G.format == "csr"):
         G = sp.csr_matrix(G)
+    if not G.has_sorted_indices:  # each row's groups in order (the elimination needs it)
+        G = G.sorted_indices()
     B = np.ascontiguousarray(B, dtype=float)
     w = np.asarray(w, dtype=float)
     m, r = B.shape[0], G.shape[0]
@@ -384,5 +622,6 @@ def rows_dual_sparse(
         B, nu, 1.0 / w, w, np.asarray(lo, dtype=float), np.asarray(hi, dtype=float),
         G.indptr.astype(np.int64), G.indices.astype(np.int64), G.data.astype(float),
         np.asarray(h, dtype=float), y, mu, tols, float(row_tol), e_max, int(max_iter),
+        int(block),
     )  # fmt: skip
     return RowsDual(u, y, mu, _STATUS[code], int(iters), bool(exact))

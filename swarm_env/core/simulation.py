@@ -246,7 +246,7 @@ class SwarmSimulation:
         self._lanes_since = 0.0  # when the lanes appeared
         m, n = model.num_members, model.dim
         constrained = allocation == "qp" or safety is not None
-        self._qp = QPAllocator(n + 2, n * m) if constrained else None
+        self._qp = QPAllocator(n + 2, n * m, block=n) if constrained else None
         self.t = 0.0
         self.x = np.zeros((m, n))
         self.v = np.zeros((m, n))
