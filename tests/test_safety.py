@@ -240,8 +240,10 @@ def test_barrier_margin_neighbour_search_finds_every_negative_pair():
     )
 
 
-@pytest.mark.parametrize("m", [45, 120])
-def test_barrier_rows_neighbour_search_equals_all_pairs(m, monkeypatch):
+@pytest.mark.parametrize("m, spread", [(45, False), (120, False), (300, True)])
+def test_barrier_rows_neighbour_search_equals_all_pairs(m, spread, monkeypatch):
+    """The per-member reaches find every row the all-pairs construction keeps (and
+    nothing it does not), also with a few fast members and uneven gains (``spread``)."""
     import swarm_env.core.safety as safety
 
     rng = np.random.default_rng(m)
@@ -249,6 +251,10 @@ def test_barrier_rows_neighbour_search_equals_all_pairs(m, monkeypatch):
     v = rng.normal(scale=1.0, size=(m, 2))
     a_free = rng.normal(scale=1.0, size=(m, 2))
     gain = np.ones(m)
+    if spread:
+        x *= 2.0
+        v[: m // 20] *= 6.0  # a few members far faster than the rest
+        gain = rng.uniform(0.5, 1.5, m)
     lo, hi = np.full(2 * m, -17.0), np.full(2 * m, 17.0)
     cfg = SafetyConfig(distance=0.6, rate=3.0, approach_rate=8.0)
     G, h, pairs = barrier_rows(x, v, a_free, gain, cfg, lo, hi)
@@ -317,3 +323,20 @@ def test_speed_rows_are_the_speed_barriers_first_order_condition():
     few = speed_rows(v, a_free, gain, cfg, reach=2.0)
     assert few is not None and few[0].shape[0] < 2 * m
     assert speed_rows(v, a_free, gain, SafetyConfig(), reach=np.inf) is None
+
+
+@pytest.mark.parametrize("m", [10, 60, 500])
+def test_pairs_within_reach_is_the_brute_force_set(m):
+    from swarm_env.core.neighbours import all_pairs, pairs_within_reach
+
+    rng = np.random.default_rng(m)
+    x = rng.uniform(0.0, 3.0 * np.sqrt(m), (m, 2))
+    reach = rng.exponential(0.6, m)  # a long tail: the ball queries matter
+    reach[: max(1, m // 50)] *= 8.0
+    i, j = pairs_within_reach(x, reach)
+    ai, aj = all_pairs(m)
+    d = np.linalg.norm(x[ai] - x[aj], axis=1)
+    keep = d <= reach[ai] + reach[aj]
+    np.testing.assert_array_equal(i, ai[keep])  # the same pairs, sorted by (i, j)
+    np.testing.assert_array_equal(j, aj[keep])
+    assert 0 < i.size < ai.size

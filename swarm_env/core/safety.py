@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from swarm_env.core.neighbours import ALL_PAIRS_BELOW, all_pairs, close_pairs
+from swarm_env.core.neighbours import ALL_PAIRS_BELOW, all_pairs, close_pairs, pairs_within_reach
 from swarm_env.validation import positive_float
 
 __all__ = [
@@ -262,20 +262,24 @@ def barrier_rows(
     m, n = x.shape
     a1, a2 = config.first_rate, config.rate
     bound = float(np.max(np.maximum(np.abs(lo), np.abs(hi))))
-    # Neighbour search: with s the largest speed and e the largest free acceleration
-    # about the swarm's means, |dv| <= 2 s and |da| <= 2 e for every pair, so a row
+    # Neighbour search: with s_i = |v_i - vbar| and e_i = |a_i - abar| (about the swarm's
+    # means), a pair has |dv| <= s_i + s_j and |da| <= e_i + e_j, so its row
     # ``rhs >= (a1 a2 (r^2 - D^2) / 2) / r - |da| - (a1 + a2) |dv|`` can exceed its largest
-    # value over the box, ``reach <= 2 g_max sqrt(n) max|bound|``, only within ``r*``:
-    # the pairs farther apart cannot bind and are never formed.
+    # value over the box, ``(g_i + g_j) sqrt(n) max|bound|``, only within
+    # ``r*(c_i + c_j)``, ``c_i = g_i sqrt(n) max|bound| + e_i + (a1 + a2) s_i`` and
+    # ``r*(c) = (c + sqrt(c^2 + (a1 a2 D)^2)) / (a1 a2)``. As ``r*(c_i + c_j) <= r*(c_i) +
+    # r*(c_j)`` (the triangle inequality on ``(c, a1 a2 D)``), each member's reach
+    # ``r*(c_i)`` bounds its part: the pairs farther apart than the sum cannot bind and
+    # are never formed.
     if np.isfinite(bound) and m >= ALL_PAIRS_BELOW:
         dv = v - v.mean(axis=0)
         da = a_free - a_free.mean(axis=0)
-        speed = 2.0 * float(np.sqrt(np.einsum("ij,ij->i", dv, dv).max()))
-        accel = 2.0 * float(np.sqrt(np.einsum("ij,ij->i", da, da).max()))
-        c = 2.0 * float(gain.max()) * math.sqrt(n) * bound + accel + (a1 + a2) * speed
+        speed = np.sqrt(np.einsum("ij,ij->i", dv, dv))
+        accel = np.sqrt(np.einsum("ij,ij->i", da, da))
+        c = gain * (math.sqrt(n) * bound) + accel + (a1 + a2) * speed
         k2 = a1 * a2
-        cut = (c + math.sqrt(c * c + (k2 * config.distance) ** 2)) / k2
-        i, j = close_pairs(x, cut * (1.0 + 1e-9))
+        reach_i = (c + np.sqrt(c * c + (k2 * config.distance) ** 2)) / k2
+        i, j = pairs_within_reach(x, reach_i * (1.0 + 1e-9))
     else:
         i, j = all_pairs(m)
     if i.size == 0:
