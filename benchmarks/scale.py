@@ -9,7 +9,9 @@ same robots for the same number of physics steps, and the allocation without saf
 (the bounded QP and the pseudo-inverse replayed on the run's own ``(B, nu, bound)``).
 
 Point masses (M = 6 ... 1000): the same split for the swarm model with the safe
-allocation (no engine, no tracker).
+allocation (no engine, no tracker), in two windows: the start's transient (as for the
+robots) and steady flight (from 5 s, :data:`STEADY_FROM` ticks in), where the bound has
+switched and the rows' dual settles every tick.
 
 Each part's exponent is the slope of a least-squares line through ``log t`` against
 ``log M``. ``python -m benchmarks scale [--quick] [--plot docs/scale.png]``.
@@ -27,6 +29,8 @@ __all__ = ["bench_scale", "format_scale", "plot_scale"]
 
 ROBOTS = (6, 20, 50, 100)
 POINT_MASS = (6, 20, 50, 100, 300, 1000)
+#: First tick of the point masses' steady window (5 s at 60 Hz).
+STEADY_FROM = 300
 
 
 class _Timers:
@@ -150,17 +154,20 @@ def _point_mass(num_members: int, warmup: int, ticks: int) -> dict[str, float]:
 
 
 def bench_scale(*, quick: bool = False) -> dict[str, list[dict]]:
-    """Rows ``{"members", part: seconds per control tick, ...}`` for robots and point masses.
+    """Rows ``{"members", part: seconds per control tick, ...}`` for the robots, the point
+    masses in the start's transient and the point masses in steady flight.
 
-    The measured window starts after the first ``warmup`` ticks (2 s of the run; the
-    start's transient, where the bound is 25 N and most steps are infeasible, is in
-    the seed sweeps' wall times instead).
+    The transient window starts at tick 30 (``quick``: 30 ticks for the robots, 15 for
+    the point masses) or 120 (120 ticks): the bound is still 25 N, the swarm expands into
+    its target and most steps relax ``B u = nu``. The point masses' steady window starts
+    at :data:`STEADY_FROM` (5 s) and is as long.
     """
     warmup, ticks = (30, 30) if quick else (120, 120)
     robots = [{"members": m, **_robots(m, warmup, ticks)} for m in ROBOTS]
     pm_ticks = ticks // 2 if quick else ticks
     point = [{"members": m, **_point_mass(m, warmup, pm_ticks)} for m in POINT_MASS]
-    return {"robots": robots, "point_mass": point}
+    steady = [{"members": m, **_point_mass(m, STEADY_FROM, pm_ticks)} for m in POINT_MASS]
+    return {"robots": robots, "point_mass": point, "point_mass_steady": steady}
 
 
 def exponents(rows: list[dict]) -> dict[str, float]:
@@ -202,7 +209,7 @@ def plot_scale(result: dict[str, list[dict]], path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, axes = plt.subplots(1, len(result), figsize=(5.5 * len(result), 4.2))
     for ax, (name, rows) in zip(axes, result.items(), strict=True):
         m = [r["members"] for r in rows]
         exp = exponents(rows)

@@ -108,7 +108,11 @@ def as_rows(G: object, h: object, k: int) -> tuple[np.ndarray, np.ndarray] | Non
     if G is None or h is None:
         raise InvalidValueError("inequality rows need both G and h (G u <= h), or neither")
     try:
-        g = sp.csr_matrix(G, dtype=float) if sp.issparse(G) else np.asarray(G, dtype=float)
+        if sp.issparse(G):  # CSR of floats as it is (a new matrix object costs ~10 us)
+            csr = G.format == "csr" and G.dtype == np.float64
+            g = G if csr else sp.csr_matrix(G, dtype=float)
+        else:
+            g = np.asarray(G, dtype=float)
         hv = np.asarray(h, dtype=float)
     except (TypeError, ValueError) as exc:
         raise InvalidValueError(f"G must be a real (r, k={k}) array and h a real (r,) one") from exc

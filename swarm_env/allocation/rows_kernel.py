@@ -620,7 +620,7 @@ def rows_dual_sparse(
     tols = np.broadcast_to(np.asarray(tol, dtype=float), (m,)).copy()
     u, y, mu, code, iters, exact = _compiled(
         B, nu, 1.0 / w, w, np.asarray(lo, dtype=float), np.asarray(hi, dtype=float),
-        G.indptr.astype(np.int64), G.indices.astype(np.int64), G.data.astype(float),
+        G.indptr, G.indices, np.asarray(G.data, dtype=float),
         np.asarray(h, dtype=float), y, mu, tols, float(row_tol), e_max, int(max_iter),
         int(block),
     )  # fmt: skip
