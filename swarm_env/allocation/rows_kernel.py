@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from swarm_env.allocation.box_kernel import _same_free
 from swarm_env.allocation.rows_system import newton_step, system_trace
 from swarm_env.errors import CallOrderError, InvalidValueError
 
@@ -107,13 +108,6 @@ def _errors(m, grad, mu, tol_eq):
         if mu[p] < 0.0 or g < 0.0:
             e_row = max(e_row, abs(g))
     return e_eq, e_row
-
-
-def _same_free(z, z2, lo, hi):
-    for j in range(z.shape[0]):
-        if (lo[j] < z[j] < hi[j]) != (lo[j] < z2[j] < hi[j]):
-            return False
-    return True
 
 
 def _rows_dual(
@@ -233,7 +227,6 @@ def _rows_dual(
 if njit is not None:
     _evaluate = njit(cache=True, nogil=True)(_evaluate)
     _errors = njit(cache=True, nogil=True)(_errors)
-    _same_free = njit(cache=True, nogil=True)(_same_free)
     _compiled = njit(cache=True, nogil=True)(_rows_dual)
 else:  # pragma: no cover - numba missing
     _compiled = None

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm_env.allocation.box_kernel import _gram as _box_gram
+
 __all__ = ["newton_step", "system_trace"]
 
 try:  # pragma: no cover - import guard
@@ -37,15 +39,7 @@ def _system(B, winv, z, lo, hi, ptr, idx, val, rows, grad, ws):
         g[i] = grad[i]
     for loc in range(nr):
         g[m + loc] = grad[m + rows[loc]]
-    for a in range(q):
-        for b in range(q):
-            H[a, b] = 0.0
-    for j in range(k):
-        if lo[j] < z[j] < hi[j]:
-            for a in range(m):
-                ba = B[a, j] * winv[j]
-                for b in range(a, m):
-                    H[a, b] += ba * B[b, j]
+    _box_gram(B, winv, z, lo, hi, H)  # zeroes H, fills B's block (both triangles)
     # the inequality rows by column: for every free component, the rows touching it
     for j in range(k + 1):
         cnt[j] = 0
