@@ -92,23 +92,27 @@ def pairs_within_reach(x: np.ndarray, reach: np.ndarray, quantile: float = 0.9):
         return i[keep], j[keep]
     cut = float(np.quantile(reach, quantile))
     tree = cKDTree(x)
-    parts = [tree.query_pairs(2.0 * cut, output_type="ndarray").reshape(-1, 2)]
+    near = tree.query_pairs(2.0 * cut, output_type="ndarray").reshape(-1, 2)
+    parts = [near.astype(np.int64)]
     far = np.flatnonzero(reach > cut)
     if far.size:
-        balls = tree.query_ball_point(x[far], reach[far] + float(reach.max()))
-        sizes = np.fromiter((len(b) for b in balls), dtype=np.int64, count=far.size)
-        if sizes.sum():
-            a = np.repeat(far, sizes)
-            b = np.concatenate([np.asarray(b, dtype=np.int64) for b in balls])
-            parts.append(np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1)[a != b])
-    found = np.concatenate(parts).astype(np.int64)
+        # every member within reach of a far one, as arrays (no per-member lists)
+        found = cKDTree(x[far]).sparse_distance_matrix(
+            tree, float(reach[far].max() + reach.max()), output_type="ndarray"
+        )
+        a, b = far[found["i"]], found["j"].astype(np.int64)
+        keep = (a != b) & ((reach[b] <= cut) | (a < b))  # a pair of two far ones once
+        a, b = a[keep], b[keep]
+        parts.append(np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1))
+    found = np.concatenate(parts)
     d = x[found[:, 0]] - x[found[:, 1]]
     limit = reach[found[:, 0]] + reach[found[:, 1]]
     found = found[np.einsum("pk,pk->p", d, d) <= limit * limit]
     if found.size == 0:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty.copy()
-    key = np.unique(found[:, 0] * m + found[:, 1])  # sorted by (i, j), each pair once
+    key = np.sort(found[:, 0] * m + found[:, 1])  # sorted by (i, j)
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])]  # both queries' pairs once
     return key // m, key % m
 
 
