@@ -121,13 +121,16 @@ def test_rows_that_override_b_u_eq_nu_are_proven_infeasible():
     assert res.shortfall[0] <= -1.0 + 1e-6  # the row asked for nu_0 - 1 at most
 
 
-def test_row_ids_warm_start_and_change_nothing_but_the_iterations():
+@pytest.mark.parametrize("block", [1, 2])
+def test_row_ids_warm_start_and_change_nothing_but_the_iterations(block):
     """Along a drifting sequence the ids let each call start from the last multipliers:
-    fewer Newton steps, the same forces (within the tolerances)."""
+    fewer Newton steps, the same forces (within the tolerances), with every row in one
+    system (block 1) or each member's rows eliminated (block 2, as the swarm runs it)."""
     B, nu, lo, hi, G, h = _feasible(3)
     rng = np.random.default_rng(30)
     ids = np.arange(ROWS) * 7 + 3  # any distinct integers
-    named, anonymous = QPAllocator(4, K), QPAllocator(4, K)
+    named = QPAllocator(4, K, block=block)
+    anonymous = QPAllocator(4, K, block=block)
     steps_named = steps_anon = 0
     for _ in range(12):
         a = named.solve(B, nu, lo, hi, G=G, h=h, row_ids=ids)
