@@ -174,46 +174,38 @@ def normalised_rows(rows: tuple[np.ndarray, np.ndarray] | None, ids: np.ndarray 
     """Rows scaled to unit norm (an exact reformulation); zero rows are kept only if
     they cannot hold (``0 <= h`` fails), as the least-violation LP must then see them.
     With ``ids`` (one per row), returns ``(rows, ids of the rows kept)``."""
-    if ids is not None:
-        out = normalised_rows(rows)
-        if out is None or rows is None or out[1].shape[0] == rows[1].shape[0]:
-            return out, (None if out is None else ids)
-        norms = _row_norms(rows[0])
-        keep = (norms > 1e-12 * max(1.0, float(norms.max(initial=0.0)))) | (rows[1] < 0)
-        return out, ids[keep]
+    out, keep = _normalised(rows)
+    if ids is None:
+        return out
+    return out, (None if out is None else ids if keep is None else ids[keep])
+
+
+def _normalised(rows):
+    """:func:`normalised_rows` and the indices of the rows it kept (None: all of them)."""
     if rows is None:
-        return None
+        return None, None
     G, h = rows
-    if sp.issparse(G):
-        # per-row sums of squares straight from the CSR arrays (scipy's row sums and
-        # diagonal products cost ten times the arithmetic at a few hundred rows)
-        if not G.has_canonical_format:  # duplicate entries would spoil the sums
-            G = G.copy()
-            G.sum_duplicates()
-        counts = np.diff(G.indptr)
-        norms = _row_norms(G)
-        keep = norms > 1e-12 * max(1.0, float(norms.max(initial=0.0)))
-        keep |= h < 0  # a zero row that cannot hold must be seen
-        if not keep.any():
-            return None
-        norms = np.where(keep & (norms > 0), norms, 1.0)
-        if not keep.all():
-            idx = np.flatnonzero(keep)
-            G, h, norms, counts = G[idx], h[idx], norms[idx], np.diff(G[idx].indptr)
-        scaled = sp.csr_matrix(
-            (G.data * np.repeat(1.0 / norms, counts), G.indices, G.indptr), shape=G.shape
-        )
-        return scaled, h / norms
+    if sp.issparse(G) and not G.has_canonical_format:  # duplicates would spoil the sums
+        G = G.copy()
+        G.sum_duplicates()
+    # (sparse: per-row sums of squares straight from the CSR arrays; scipy's row sums and
+    # diagonal products cost ten times the arithmetic at a few hundred rows)
     norms = _row_norms(G)
-    if norms.min() > 1e-12 * max(1.0, norms.max()):
-        return G / norms[:, None], h / norms
-    zero = norms <= 1e-12 * max(1.0, float(norms.max()))
-    keep = ~zero | (h < 0)
-    if not keep.any():
-        return None
-    norms = np.where(zero, 1.0, norms)
-    G, h, norms = G[keep], h[keep], norms[keep]
-    return G / norms[:, None], h / norms
+    zero = norms <= 1e-12 * max(1.0, float(norms.max(initial=0.0)))
+    if not zero.any():
+        if sp.issparse(G):
+            data = G.data * np.repeat(1.0 / norms, np.diff(G.indptr))
+            return (sp.csr_matrix((data, G.indices, G.indptr), shape=G.shape), h / norms), None
+        return (G / norms[:, None], h / norms), None
+    keep = np.flatnonzero(~zero | (h < 0))  # a zero row that cannot hold must be seen
+    if keep.size == 0:
+        return None, None
+    norms = np.where(zero, 1.0, norms)[keep]
+    G, h = G[keep], h[keep]
+    if sp.issparse(G):
+        data = G.data * np.repeat(1.0 / norms, np.diff(G.indptr))
+        return (sp.csr_matrix((data, G.indices, G.indptr), shape=G.shape), h / norms), keep
+    return (G / norms[:, None], h / norms), keep
 
 
 def _row_norms(G) -> np.ndarray:

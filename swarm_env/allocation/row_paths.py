@@ -63,12 +63,13 @@ class RowPaths:
         self._y = box.y if box.status == "converged" else None
         if box.status == "infeasible":  # no B u = nu in the box: the relaxation
             return self._fallback(p.replace(start=box.u), box.iterations)
-        if box.status == "converged" and not (G @ box.u - h > p.row_tol).any():
-            self._mu = None
-            r = p.residual(box.u)
-            return AllocationResult(
-                box.u, "optimal", r, box.iterations, "dual", r <= p.tol, p.violation(box.u)
-            )
+        if box.status == "converged":
+            excess = float(np.max(G @ box.u - h))
+            if excess <= p.row_tol:  # the box's optimum meets every row
+                self._mu = None
+                r, viol = p.residual(box.u), max(0.0, excess)
+                ok = r <= p.tol
+                return AllocationResult(box.u, "optimal", r, box.iterations, "dual", ok, viol)
         y0, mu0 = _row_start(self._mu, ids)
         sol = rows_dual_sparse(
             p.B, p.nu, w, lo, hi, G, h, self._y if y0 is None else y0, mu0,
