@@ -343,3 +343,34 @@ def test_every_character_is_drawn_at_the_start_of_a_line(size):
         alone = _text_alpha([" ="], size)
         # the character adds at least 60 % of its own ink to the line's coverage
         assert alpha.sum() - alone.sum() >= 0.6 * glyph.sum(), (char, size)
+
+
+@pytest.mark.parametrize("members, entries", [(6, 6 + 2), (40, 1 + 2)])
+def test_plot_legends_name_each_member_only_while_colours_tell_them_apart(
+    members, entries, tmp_path, monkeypatch
+):
+    """Six robots: one legend entry each; forty: one entry for all of them (a legend of
+    forty would cover the plot)."""
+    import matplotlib.pyplot as plt
+
+    from swarm_env.output import plots
+
+    rng = np.random.default_rng(0)
+    xy = rng.normal(size=(20, members, 2))
+    captured = []
+    real_save = plots._save
+
+    def keep(fig, path):
+        captured.append([t.get_text() for t in fig.axes[0].get_legend().get_texts()])
+        return real_save(fig, path)
+
+    monkeypatch.setattr(plots, "_save", keep)
+    plots.plot_paths(xy, xy + 0.1, xy[:, 0], tmp_path / "paths.png")
+    series = {"t": np.arange(20) * 0.1, "u": xy, "bound": np.full(20, 25.0)}
+    plots.plot_inputs(series, tmp_path / "inputs.png")
+    plt.close("all")
+    paths_legend, inputs_legend = captured
+    assert len(paths_legend) == entries  # robots, desired center, swarm-model member
+    assert len(inputs_legend) == entries - 1  # members and the bound
+    if members > plots.LEGEND_MEMBERS:
+        assert f"robots (all {members})" in paths_legend

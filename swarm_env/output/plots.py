@@ -71,6 +71,19 @@ def plot_outputs(series: dict[str, np.ndarray], path, *, title: str = "") -> Pat
     return _save(fig, path)
 
 
+#: Up to this many members the legends name each one (ten colours tell them apart);
+#: beyond, one entry stands for all of them.
+LEGEND_MEMBERS = 10
+
+
+def _label(noun: str, i: int, count: int) -> str | None:
+    """Legend label of member ``i`` of ``count``: its own up to :data:`LEGEND_MEMBERS`,
+    else one for the first and none for the others."""
+    if count <= LEGEND_MEMBERS:
+        return f"{noun} {i}"
+    return f"{noun}s (all {count})" if i == 0 else None
+
+
 def plot_inputs(series: dict[str, np.ndarray], path, *, title: str = "") -> Path:
     """Fig. 3: every member's force components over time with the bounds."""
     t = series["t"]
@@ -81,13 +94,14 @@ def plot_inputs(series: dict[str, np.ndarray], path, *, title: str = "") -> Path
     for k in range(n):
         ax = axes[k, 0]
         for i in range(m):
-            ax.plot(t, u[:, i, k], color=colors(i % 10), lw=0.9, label=f"member {i}")
+            ax.plot(t, u[:, i, k], color=colors(i % 10), lw=0.9, label=_label("member", i, m))
         if "bound" in series and np.any(np.isfinite(series["bound"])):
             ax.plot(t, series["bound"], "k--", lw=1.2, label="bound")
             ax.plot(t, -series["bound"], "k--", lw=1.2)
         ax.set_ylabel(f"u_{'xyz'[k] if k < 3 else k} (N)")
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(ncol=min(m + 1, 7), fontsize=7, loc="upper right")
+    shown = min(m, LEGEND_MEMBERS) + 1
+    axes[0, 0].legend(ncol=min(shown, 7), fontsize=7, loc="upper right")
     axes[-1, 0].set_xlabel("t (s)")
     fig.suptitle(title or "High-level control input")
     fig.tight_layout()
@@ -115,8 +129,9 @@ def plot_paths(
     for i in range(robot_xy.shape[1]):
         ax.plot(member_xy[:, i, 0], member_xy[:, i, 1], color=colors(i % 10), lw=2.5, alpha=0.35)
         ax.plot(
-            robot_xy[:, i, 0], robot_xy[:, i, 1], color=colors(i % 10), lw=0.9, label=f"robot {i}"
-        )
+            robot_xy[:, i, 0], robot_xy[:, i, 1], color=colors(i % 10), lw=0.9,
+            label=_label("robot", i, robot_xy.shape[1]),
+        )  # fmt: skip
     ax.plot([], [], color="gray", lw=2.5, alpha=0.35, label="swarm-model member")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
