@@ -260,9 +260,9 @@ def _safety_rollout(M: int, steps: int, warmup: int = WARMUP):
     posed per member, with the default safe allocation (barriers, grip and speed rows).
 
     The rollout runs ``warmup`` ticks first (2 s: past the first tick's set-up, in the
-    bound's transient), then records the ``(B, nu, lo, hi, G, h, row_ids)`` that the safe
+    bound's transient), then records the ``(B, nu, lo, hi, G, h, named)`` that the safe
     allocation solved at each of ``steps`` ticks (rows as it built them, sparse from 64
-    members).
+    members; ``named``: the row ids and priorities).
     """
     from swarm_env.scenarios.wmr_circle import WmrConfig, build_simulation
 
@@ -274,9 +274,9 @@ def _safety_rollout(M: int, steps: int, warmup: int = WARMUP):
     solve = sim._qp.solve
     rows_fn = sim._safe_allocation
 
-    def record(B, nu, lo, hi, G=None, h=None, row_ids=None):
-        problems.append((np.array(B), np.array(nu), lo.copy(), hi.copy(), G, h, row_ids))
-        return solve(B, nu, lo, hi, G=G, h=h, row_ids=row_ids)
+    def record(B, nu, lo, hi, G=None, h=None, **named):
+        problems.append((np.array(B), np.array(nu), lo.copy(), hi.copy(), G, h, named))
+        return solve(B, nu, lo, hi, G=G, h=h, **named)
 
     def timed(*args):
         t0 = time.perf_counter()
@@ -312,7 +312,7 @@ def _bench_safety_size(M: int, steps: int) -> dict[str, float | int | str]:
     safe, plain = QPAllocator(m, k, block=2), QPAllocator(m, k)
     safe_t, safe_res = _time_calls(
         lambda i: safe.solve(
-            *problems[i][:4], G=problems[i][4], h=problems[i][5], row_ids=problems[i][6]
+            *problems[i][:4], G=problems[i][4], h=problems[i][5], **problems[i][6]
         ),
         steps,
     )

@@ -95,3 +95,96 @@ def test_a_feasible_problem_is_not_relaxed():
     bound = 1.5 * min_feasible_bound(B, nu)
     res = QPAllocator(4, B.shape[1]).solve(B, nu, -bound, bound)
     assert res.status == "optimal" and res.feasible and res.shortfall is None
+
+
+def _least_excess(G, h, lo, hi, G_hard=None, h_hard=None):
+    """``min t`` s.t. ``G u <= h + t``, ``G_hard u <= h_hard``, the box (HiGHS)."""
+    from scipy.optimize import linprog
+
+    r, k = G.shape
+    A = np.hstack([G, -np.ones((r, 1))])
+    b = h
+    if G_hard is not None:
+        A = np.vstack([A, np.hstack([G_hard, np.zeros((G_hard.shape[0], 1))])])
+        b = np.concatenate([h, h_hard])
+    bounds = list(zip(lo, hi)) + [(0.0, None)]
+    res = linprog(np.r_[np.zeros(k), 1.0], A_ub=A, b_ub=b, bounds=bounds, method="highs")
+    assert res.status == 0
+    return float(res.x[-1])
+
+
+def test_barriers_rank_above_the_limits_when_both_cannot_hold():
+    """Two rows of the box |u| <= 1 that cannot both hold: a barrier (priority 1) asking
+    u0 + u1 >= 1.6 and a limit (priority 0) asking u0 + u1 <= 1. One level shares the
+    conflict (each gives way by 0.3 / sqrt 2, unit-norm rows); ranked, the barrier holds
+    and the limit gives way by all of it."""
+    B, nu = _problem(11)
+    k = B.shape[1]
+    bound = 1.0
+    assert min_feasible_bound(B, nu) < bound  # the box alone allows B u = nu
+    G = np.zeros((2, k))
+    G[0, :2] = -1.0  # -u0 - u1 <= -1.6
+    G[1, :2] = 1.0  # u0 + u1 <= 1
+    h = np.array([-1.6, 1.0])
+    for rows in (G, __import__("scipy.sparse", fromlist=["csr_matrix"]).csr_matrix(G)):
+        shared = QPAllocator(4, k).solve(B, nu, -bound, bound, G=rows, h=h)
+        ranked = QPAllocator(4, k).solve(
+            B, nu, -bound, bound, G=rows, h=h, row_priorities=[1.0, 0.0]
+        )
+        for res in (shared, ranked):
+            assert res.status == "overridden" and np.abs(res.u).max() <= bound + 1e-12
+        s = shared.u[0] + shared.u[1]
+        assert s == pytest.approx(1.3, abs=1e-5)  # the least largest excess, shared
+        r = ranked.u[0] + ranked.u[1]
+        assert r >= 1.6 - 1e-7  # the barrier holds
+        assert r == pytest.approx(1.6, abs=1e-5)  # the limit gives way by no more
+        assert ranked.inequality_violation == pytest.approx(0.6 / np.sqrt(2), abs=1e-5)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_ranked_rows_give_way_level_by_level(seed):
+    """Random barriers and limits that the box cannot meet together, each row on 2-4
+    forces as the swarm's (a member's grip and speed rows on its own two forces, a
+    pair's barrier on four): the barriers give way by the least the box allows whatever
+    the limits do (the LP's least excess of the barriers alone), and the limits by the
+    least that leaves the barriers there."""
+    rng = np.random.default_rng(100 + seed)
+    k = 16
+    lo, hi = -np.ones(k), np.ones(k)
+    while True:  # a draw whose rows conflict in the box (most do)
+        B = rng.normal(size=(4, k))
+        nu = rng.normal(size=4) * 0.3
+        G = np.zeros((12, k))
+        for i, nnz in enumerate([4] * 6 + [2] * 6):
+            G[i, rng.choice(k, nnz, replace=False)] = rng.normal(size=nnz)
+        G /= np.linalg.norm(G, axis=1)[:, None]
+        h = -np.abs(G).sum(axis=1) * rng.uniform(0.2, 0.8, 12)  # each alone within the box
+        if _least_excess(G, h, lo, hi) > 1e-3:
+            break
+    pri = np.r_[np.ones(6), np.zeros(6)]
+    high, low = pri > 0, pri == 0
+    t_high = _least_excess(G[high], h[high], lo, hi)
+    res = QPAllocator(4, k).solve(B, nu, lo, hi, G=G, h=h, row_priorities=pri)
+    assert np.all(np.abs(res.u) <= 1.0 + 1e-12)
+    excess = np.maximum(G @ res.u - h, 0.0)
+    # the barriers first: within a percent of their least excess (the tau weight is finite)
+    assert t_high - 1e-7 <= excess[high].max() <= 1.01 * t_high + 1e-7
+    # then the limits, with the barriers held at (about) that excess
+    t_low = _least_excess(G[low], h[low], lo, hi, G[high], h[high] + excess[high] + 1e-9)
+    assert excess[low].max() <= 1.01 * t_low + 1e-6
+    # one level lets a barrier give way by more (the conflict is shared), or the same
+    shared = QPAllocator(4, k).solve(B, nu, lo, hi, G=G, h=h)
+    assert np.maximum(G[high] @ shared.u - h[high], 0.0).max() >= excess[high].max() - 1e-7
+
+
+def test_row_priorities_are_checked():
+    B, nu = _problem(2)
+    k = B.shape[1]
+    G, h = np.eye(k)[:2], np.ones(2)
+    qp = QPAllocator(4, k)
+    from swarm_env.errors import InvalidValueError
+
+    with pytest.raises(InvalidValueError, match="row_priorities.*one priority per row"):
+        qp.solve(B, nu, -5.0, 5.0, G=G, h=h, row_priorities=[1.0])
+    with pytest.raises(InvalidValueError, match="row_priorities must be finite"):
+        qp.solve(B, nu, -5.0, 5.0, G=G, h=h, row_priorities=[1.0, np.nan])

@@ -340,3 +340,33 @@ def test_pairs_within_reach_is_the_brute_force_set(m):
     np.testing.assert_array_equal(i, ai[keep])  # the same pairs, sorted by (i, j)
     np.testing.assert_array_equal(j, aj[keep])
     assert 0 < i.size < ai.size
+
+
+def test_the_swarm_ranks_its_barriers_above_the_grip_and_speed_rows(monkeypatch):
+    """The simulation gives the allocation each row's rank: the barriers between members
+    1, the grip and speed rows 0 (they give way first when the box cannot meet all)."""
+    from swarm_env.allocation import QPAllocator
+    from swarm_env.scenarios.wmr_circle import WmrConfig, build_simulation
+
+    seen = []
+    solve = QPAllocator.solve
+
+    def spy(self, *args, **kwargs):
+        if kwargs.get("G") is not None:
+            seen.append((np.asarray(kwargs["h"]).size, kwargs.get("row_priorities")))
+        return solve(self, *args, **kwargs)
+
+    monkeypatch.setattr(QPAllocator, "solve", spy)
+    config = WmrConfig(num_members=30)  # sparse rows (60 forces)
+    sim = build_simulation(config)
+    sim.reset(*config.initial_state(np.random.default_rng(0)))
+    kinds = set()
+    for _ in range(30):
+        before = len(seen)
+        rec = sim.step()
+        for rows, ranks in seen[before:]:
+            assert ranks is not None and ranks.shape == (rows,)
+            pairs = rec.safety_rows
+            assert np.all(ranks[:pairs] == 1.0) and np.all(ranks[pairs:] == 0.0)
+            kinds.add((pairs > 0, rows > pairs))
+    assert (True, True) in kinds  # ticks with barriers and limits both in the rows

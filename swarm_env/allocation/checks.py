@@ -170,14 +170,34 @@ def as_row_ids(row_ids: object, h: object) -> np.ndarray | None:
     return ids.astype(np.int64)[np.isfinite(hv)]
 
 
-def normalised_rows(rows: tuple[np.ndarray, np.ndarray] | None, ids: np.ndarray | None = None):
+def as_row_priorities(row_priorities: object, h: object) -> np.ndarray | None:
+    """Row priorities (finite numbers, one per row of ``h``) for the rows :func:`as_rows`
+    keeps (those with a finite ``h``); None without priorities."""
+    if row_priorities is None:
+        return None
+    hv = np.asarray(h, dtype=float).reshape(-1)
+    pri = np.asarray(row_priorities)
+    if pri.shape != hv.shape or not np.issubdtype(pri.dtype, np.number):
+        raise InvalidValueError(
+            f"row_priorities must be a numeric array with one priority per row of h "
+            f"({hv.shape[0]}); got dtype {pri.dtype} and shape {pri.shape}"
+        )
+    pri = pri.astype(float)
+    if not np.isfinite(pri).all():
+        raise InvalidValueError("row_priorities must be finite (they contain NaN or inf)")
+    return pri[np.isfinite(hv)]
+
+
+def normalised_rows(rows: tuple[np.ndarray, np.ndarray] | None, *per_row: np.ndarray | None):
     """Rows scaled to unit norm (an exact reformulation); zero rows are kept only if
     they cannot hold (``0 <= h`` fails), as the least-violation LP must then see them.
-    With ``ids`` (one per row), returns ``(rows, ids of the rows kept)``."""
+    With ``per_row`` arrays (ids, priorities: one entry per row, or None), returns
+    ``(rows, *those arrays for the rows kept)``."""
     out, keep = _normalised(rows)
-    if ids is None:
+    if not per_row:
         return out
-    return out, (None if out is None else ids if keep is None else ids[keep])
+    kept = [None if a is None or out is None else a if keep is None else a[keep] for a in per_row]
+    return (out, *kept)
 
 
 def _normalised(rows):

@@ -22,6 +22,11 @@ with hard rows, solved without first deciding whether it is feasible. The weight
 from the problem's own scale (:func:`gradient_bound`), :data:`LEVEL_RATIO` apart per
 level.
 
+Rows of several priorities (the barriers between members above the robots' grip and
+speed limits) are relaxed level by level by :func:`~.fallback.relaxed_rows_solve`: this
+QP once per level, that level's rows elastic and the levels above as ``hard`` rows at
+the excess found for them.
+
 A problem with every constraint elastic always has an interior: the interior-point
 method converges in a few tens of iterations whatever the degeneracy of the hard
 problem, in time that grows with the nonzeros, not with the number of constraints that
@@ -102,6 +107,7 @@ def elastic_solve(
     tol: float,
     exact: bool = False,
     top_exact: bool = True,
+    hard: tuple | None = None,
 ) -> ElasticSolution:
     """The relaxed allocation in the stated order (module docstring), one PIQP solve.
 
@@ -134,6 +140,15 @@ def elastic_solve(
         (the answer when the top rows cannot hold: the center 100 times heavier than T
         and J by default, as in QCAT's ``wls_alloc``, rather than T and J giving up all
         to spare the center its last millimetre).
+    hard : tuple (G_hard, h_hard), optional
+        Rows that never give way (``G_hard u <= h_hard``, no excess variable): the rows of
+        a higher priority at the excess an earlier solve found for them, plus the row
+        tolerance (:func:`~.fallback.relaxed_rows_solve`). Without an interior they can
+        stall the interior-point method (on conflicts of twelve random dense rows in a
+        16-force box it stopped at its iteration limit on 8 of 12; with rows on 2-4
+        forces, as the swarm's, it met the held rows within a percent on 76 of 78; on
+        the 1,000 point masses' conflicts it converged in 80-270 iterations), so the
+        caller checks the answer.
     """
     m, k = B.shape
     r = 0 if G is None else G.shape[0]
@@ -180,7 +195,13 @@ def elastic_solve(
             base = 2 * nt + r
             parts += [(base + rid, t0 + rid, ones_r), (base + rid, np.full(r, t0 + r), -ones_r)]
             upper.append(np.zeros(r))
-    Gi = _coo(parts, 2 * nt + r + (nr - r) * r, n)
+    ni = 2 * nt + r + (nr - r) * r
+    if hard is not None:  # G_hard u <= h_hard, no excess
+        Hc = sp.coo_matrix(hard[0])
+        parts.append((ni + Hc.row, Hc.col, Hc.data))
+        upper.append(np.asarray(hard[1], dtype=float))
+        ni += Hc.shape[0]
+    Gi = _coo(parts, ni, n)
     x_l = np.concatenate([lo, np.full(m + nt, -np.inf), np.zeros(nr)])
     x_u = np.concatenate([hi, np.full(m + nt + nr, np.inf)])
     solver = piqp.SparseSolver()

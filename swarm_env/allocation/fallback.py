@@ -16,6 +16,7 @@ cannot meet the rows, their largest excess is the least possible and the others 
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from swarm_env.allocation.active_set import block, ratio_test, worst_multiplier
 from swarm_env.allocation.elastic import elastic_solve
@@ -97,6 +98,7 @@ def relaxed_rows_solve(
     tol: float,
     *,
     exact: bool = False,
+    row_priorities: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int, bool]:
     """The relaxed allocation with hard rows ``G u <= h``, in the stated order.
 
@@ -113,19 +115,84 @@ def relaxed_rows_solve(
     ``exact``: every row of ``B u = nu`` an exact penalty too, so that the answer meets
     ``B u = nu`` whenever the rows allow (one solve).
 
+    ``row_priorities`` (one per row; larger gives way later): where the box cannot meet
+    the rows and a row above the lowest priority gave way, the rows are relaxed level by
+    level instead (:func:`_ranked_solve`): a row of a higher level gives way only by what
+    the box cannot spare it whatever the rows below do. (When no row above the lowest
+    level gives way in the one solve, that answer is already the ranked one: it meets
+    every higher row, and no answer that meets them has a smaller excess below.)
+
     Returns
     -------
     (u, iterations, converged)
     """
+    sol, iters = _relaxed(B, nu, w, priorities, lo, hi, G, h, tol, exact)
+    if exact or row_priorities is None or sol.row_excess.size == 0:
+        return sol.u, iters, sol.converged
+    levels = np.unique(row_priorities)[::-1]  # the highest first
+    row_tol = TOLERANCES.row_tolerance(h)
+    if levels.size > 1 and np.any(sol.row_excess[row_priorities > levels[-1]] > row_tol):
+        u, it = _ranked_solve(B, nu, w, priorities, lo, hi, G, h, tol, row_priorities)
+        iters += it
+        excess = np.maximum(G @ u - h, 0.0)
+        if _ranked_better(excess, sol.row_excess, row_priorities, levels, row_tol):
+            return u, iters, True
+    return sol.u, iters, sol.converged
+
+
+def _ranked_better(excess, other, row_priorities, levels, row_tol) -> bool:
+    """Whether rows giving way by ``excess`` beat ``other`` level by level (the largest
+    excess of the highest level first; equal within ``row_tol``: the next level)."""
+    for level in levels:
+        at = row_priorities == level
+        a, b = float(excess[at].max()), float(other[at].max())
+        if a < b - row_tol:
+            return True
+        if a > b + row_tol:
+            return False
+    return False
+
+
+def _relaxed(B, nu, w, priorities, lo, hi, G, h, tol, exact, hard=None):
+    """One level of :func:`relaxed_rows_solve`: ``(solution, iterations)``, the second
+    solve (every row of ``B`` in weighted least squares) when the center cannot hold."""
     top = priorities >= priorities.max()
-    sol = elastic_solve(B, nu, w, priorities, lo, hi, G, h, tol=tol, exact=exact)
+    sol = elastic_solve(B, nu, w, priorities, lo, hi, G, h, tol=tol, exact=exact, hard=hard)
     iters = sol.iterations
     if not exact and not top.all() and not sol.top_exact:
         # the center out of reach too: every row of B in weighted least squares, the
         # center 100 times heavier than T and J (the priorities squared), under the rows
-        sol = elastic_solve(B, nu, w, priorities, lo, hi, G, h, tol=tol, top_exact=False)
+        sol = elastic_solve(
+            B, nu, w, priorities, lo, hi, G, h, tol=tol, top_exact=False, hard=hard
+        )
         iters += sol.iterations
-    return sol.u, iters, sol.converged
+    return sol, iters
+
+
+def _ranked_solve(B, nu, w, priorities, lo, hi, G, h, tol, row_priorities):
+    """The rows relaxed level by level, the highest first (preemptive goal programming):
+    each level's rows are the elastic rows of one solve in which the levels above are
+    hard at the excess found for them plus the row tolerance
+    (:func:`~.elastic.elastic_solve`'s ``hard`` rows) and the levels below are left out;
+    the last solve, with the lowest level elastic, is the answer. Returns ``(u,
+    iterations)``; the caller compares it with the one-level answer level by level (hard
+    rows without an interior can stop the interior-point method short)."""
+    G = sp.csr_matrix(G) if sp.issparse(G) else np.asarray(G)
+    margin = TOLERANCES.row_tolerance(h)
+    held_G, held_h = [], []
+    iters = 0
+    for level in np.unique(row_priorities)[::-1]:
+        rows = np.flatnonzero(row_priorities == level)
+        Gl, hl = G[rows], h[rows]
+        held = None
+        if held_G:
+            stack = sp.vstack(held_G, format="csr") if sp.issparse(G) else np.vstack(held_G)
+            held = (stack, np.concatenate(held_h))
+        sol, it = _relaxed(B, nu, w, priorities, lo, hi, Gl, hl, tol, False, held)
+        iters += it
+        held_G.append(Gl)
+        held_h.append(hl + sol.row_excess + margin)
+    return sol.u, iters
 
 
 def relaxed_result(B, nu, u, tol, iters, rows, box_ok) -> AllocationResult:

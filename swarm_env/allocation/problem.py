@@ -91,6 +91,8 @@ class AllocationProblem:
         ``max|nu - target|``: how much a residual bound on ``target`` may lose on ``nu``.
     row_ids : (r,) int array or None
         A name for each row of ``rows`` that stays the same across calls (warm starts).
+    row_priorities : (r,) array or None
+        Each row's priority in the relaxation (larger gives way later); None: one level.
     """
 
     B: np.ndarray
@@ -103,6 +105,7 @@ class AllocationProblem:
     target: np.ndarray = None  # type: ignore[assignment]  # nu when not given
     slack: float = 0.0
     row_ids: np.ndarray | None = None
+    row_priorities: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.target is None:
@@ -114,7 +117,7 @@ class AllocationProblem:
 
     def without_rows(self) -> AllocationProblem:
         """The box-bounded problem (this one if it has no rows)."""
-        return self if self.rows is None else self.replace(rows=None, row_ids=None)
+        return self if self.rows is None else self.replace(rows=None, row_ids=None, row_priorities=None)
 
     @property
     def row_tol(self) -> float:

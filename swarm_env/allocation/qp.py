@@ -13,6 +13,7 @@ from swarm_env.allocation.checks import (
     as_matrix,
     as_positive,
     as_row_ids,
+    as_row_priorities,
     as_rows,
     as_vector,
     normalised_rows,
@@ -74,7 +75,8 @@ class QPAllocator(RowPaths):
     5. No ``u`` meets ``B u = nu`` within the box (and rows): the box and the rows stay
        hard and ``B u = nu`` gives way by priority (the center exact where the box and
        the rows allow, temperature and potential in least squares under it; rows the
-       box cannot meet give way by the least possible: :mod:`.fallback`),
+       box cannot meet give way by the least possible, level by level when the rows
+       have priorities: :mod:`.fallback`),
        status ``"overridden"`` when the box alone would have allowed ``B u = nu`` (the
        rows overrode it), else ``"infeasible"``; ``shortfall`` says which rows gave way
        and by how much.
@@ -184,6 +186,7 @@ class QPAllocator(RowPaths):
         G: object = None,
         h: object = None,
         row_ids: object = None,
+        row_priorities: object = None,
     ) -> AllocationResult:
         """Allocate ``u`` for one ``(B, nu)``.
 
@@ -201,6 +204,11 @@ class QPAllocator(RowPaths):
             A name for each row that stays the same across calls (a pair of members, a
             member's grip side): with sparse rows, a row seen on the last call starts
             from its multiplier there.
+        row_priorities : array_like, shape (r,), optional
+            Each row's rank in the relaxation, when the box cannot meet every row: rows
+            of a larger priority give way only by what the box cannot spare them whatever
+            the rows below do (the barriers between members above the robots' grip and
+            speed limits). Default: one level, the least largest excess over all rows.
 
         Returns
         -------
@@ -217,12 +225,12 @@ class QPAllocator(RowPaths):
         nu = as_vector(nu, "nu", m, "num_outputs")
         lo, hi = as_bounds(lower, upper, k)
         ids = as_row_ids(row_ids, h) if G is not None else None
+        ranks = as_row_priorities(row_priorities, h) if G is not None else None
         rows = as_rows(G, h, k)
-        if ids is None:
-            rows = normalised_rows(rows)
-        else:
-            rows, ids = normalised_rows(rows, ids)
-        p = AllocationProblem(B, nu, lo, hi, tolerance(self.tol, nu), rows, row_ids=ids)
+        rows, ids, ranks = normalised_rows(rows, ids, ranks)
+        p = AllocationProblem(
+            B, nu, lo, hi, tolerance(self.tol, nu), rows, row_ids=ids, row_priorities=ranks
+        )
 
         boxed = bool(np.isfinite(lo).any() or np.isfinite(hi).any())
         if rows is None and boxed and self._box_warm:  # last call's multipliers first
@@ -503,7 +511,9 @@ class QPAllocator(RowPaths):
                 return relaxed_result(B, nu, np.clip(u, lo, hi), tol, iters + it, None, False)
             self._fb_y = None
         else:
-            u, it, converged = relaxed_rows_solve(B, nu, w, pri, lo, hi, *rows, tol)
+            u, it, converged = relaxed_rows_solve(
+                B, nu, w, pri, lo, hi, *rows, tol, row_priorities=p.row_priorities
+            )
             result = relaxed_result(B, nu, u, tol, iters + it, rows, box_ok)
             return result if converged else replace_status(result, "solver_inaccurate")
         # Warm start from the previous fallback answer: in a saturated stretch of a

@@ -119,7 +119,12 @@ class RowPaths:
         iters = 0
         box: dict[str, bool] = {} if box_ok is None else {"ok": box_ok}  # the same each round
         for _ in range(_MAX_ROUNDS):
-            sub = p.replace(rows=(dense(G[use]), h[use]) if use.any() else None, row_ids=None)
+            ranks = None if p.row_priorities is None or not use.any() else p.row_priorities[use]
+            sub = p.replace(
+                rows=(dense(G[use]), h[use]) if use.any() else None,
+                row_ids=None,
+                row_priorities=ranks,
+            )
             if fallback:
                 res = self._fallback(sub, 0, box_ok=False)
             elif sub.rows is None:

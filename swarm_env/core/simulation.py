@@ -55,6 +55,9 @@ INTEGRATORS = ("rk4", "euler")
 #: 8.4 against 7.0, at 50 members 35 against 9.
 DENSE_ROWS_BELOW = 50
 ALLOCATION_METHODS = ("pinv", "qp")
+#: The safe allocation's row kinds (pairs, grip, speed, fixed points, lanes) ranked above
+#: the others in the relaxation: the barriers between members and to fixed points.
+_BARRIER_KINDS = (0, 3)
 
 
 def rk4_step(
@@ -330,7 +333,7 @@ class SwarmSimulation:
             )
             lanes = self._lane_rows(a_free, cfg, lo, hi, dense)
         found = None if found is None else (*found[:2], found[2][:, 0] * M + found[2][:, 1])
-        kinds = (found, traction, speed, fixed, lanes)
+        kinds = (found, traction, speed, fixed, lanes)  # the order of _BARRIER_KINDS
         blocks = [(kind, b) for kind, b in enumerate(kinds) if b is not None]
         if not blocks:
             return self._qp.solve(ev.effectiveness, nu, lo, hi), 0
@@ -345,7 +348,16 @@ class SwarmSimulation:
                 kind * M * M + (b[2] if len(b) > 2 else np.arange(b[1].shape[0]))
                 for kind, b in blocks
             ])  # fmt: skip
-        return self._qp.solve(ev.effectiveness, nu, lo, hi, G=G, h=h, row_ids=ids), pairs
+        # the barriers (between members, and to fixed points) give way only after the
+        # robots' grip and speed limits and the lanes: a slip or a speed outside 1-8 m/s
+        # is recovered from, a collision is not
+        ranks = np.concatenate([
+            np.full(b[1].shape[0], 1.0 if kind in _BARRIER_KINDS else 0.0) for kind, b in blocks
+        ])  # fmt: skip
+        res = self._qp.solve(
+            ev.effectiveness, nu, lo, hi, G=G, h=h, row_ids=ids, row_priorities=ranks
+        )
+        return res, pairs
 
     def _lane_rows(self, a_free, cfg, lo, hi, dense):
         """The obstacles' lanes through the swarm (:func:`~.obstacles.lane_rows`)."""
