@@ -211,3 +211,17 @@ def test_compiled_interaction_equals_the_numpy_law(m, monkeypatch):
     x[5] = x[9]  # coincident members are still refused
     with pytest.raises(CoincidentMembersError):
         model._interaction(x)
+
+
+@pytest.mark.parametrize("m", [2, 65, 400])
+def test_the_planes_kernel_is_the_general_kernel_bit_for_bit(m):
+    """The plane's kernel (each member's sum in registers) does the general kernel's
+    operations in its order: on the same members with a zero third coordinate the
+    general kernel gives the same bits."""
+    from swarm_env.core import kernels
+
+    x = np.random.default_rng(m).uniform(-10.0, 10.0, (m, 2))
+    plane, d_plane = kernels.pair_interaction(x, 3.0, 0.7)
+    space, d_space = kernels.pair_interaction(np.hstack([x, np.zeros((m, 1))]), 3.0, 0.7)
+    assert np.array_equal(plane, space[:, :2]) and np.all(space[:, 2] == 0.0)
+    assert d_plane == d_space

@@ -33,6 +33,8 @@ except ImportError:  # pragma: no cover - numba missing: numpy everywhere
 
 def _pair_interaction(x: np.ndarray, repulsion: float, attraction: float):
     m, n = x.shape
+    if n == 2:
+        return _pair_interaction_plane(x, repulsion, attraction)
     out = np.zeros((m, n))
     r2_min = math.inf
     for i in range(m):
@@ -53,6 +55,40 @@ def _pair_interaction(x: np.ndarray, repulsion: float, attraction: float):
     return out, r2_min
 
 
+def _pair_interaction_plane(x: np.ndarray, repulsion: float, attraction: float):
+    """:func:`_pair_interaction` in the plane, member ``i``'s sum kept in registers
+    across its pairs (the same operations in the same order: the same bits; stored to
+    ``out`` once per member instead of once per pair, which the compiler cannot do
+    itself, as ``out[i]`` and ``out[j]`` might alias for all it knows)."""
+    m = x.shape[0]
+    out = np.zeros((m, 2))
+    r2_min = math.inf
+    for i in range(m):
+        xi0, xi1 = x[i, 0], x[i, 1]
+        s0, s1 = out[i, 0], out[i, 1]
+        for j in range(i + 1, m):
+            d0 = xi0 - x[j, 0]
+            d1 = xi1 - x[j, 1]
+            r2 = 0.0
+            r2 += d0 * d0
+            r2 += d1 * d1
+            if r2 < r2_min:
+                r2_min = r2
+            if r2 <= 0.0:
+                continue  # coincident: the caller raises
+            c = repulsion / r2 - attraction / math.sqrt(r2)
+            f0 = c * d0
+            f1 = c * d1
+            s0 += f0
+            s1 += f1
+            out[j, 0] -= f0
+            out[j, 1] -= f1
+        out[i, 0], out[i, 1] = s0, s1
+    return out, r2_min
+
+
+if njit is not None:  # the plane's kernel first: the general one calls it
+    _pair_interaction_plane = njit(cache=True, nogil=True)(_pair_interaction_plane)
 _compiled = None if njit is None else njit(cache=True, nogil=True)(_pair_interaction)
 
 
