@@ -160,14 +160,8 @@ def as_row_ids(row_ids: object, h: object) -> np.ndarray | None:
     with a finite ``h``); None without ids."""
     if row_ids is None:
         return None
-    hv = np.asarray(h, dtype=float).reshape(-1)
-    ids = np.asarray(row_ids)
-    if ids.shape != hv.shape or not np.issubdtype(ids.dtype, np.integer):
-        raise InvalidValueError(
-            f"row_ids must be an integer array with one id per row of h ({hv.shape[0]}); "
-            f"got dtype {ids.dtype} and shape {ids.shape}"
-        )
-    return ids.astype(np.int64)[np.isfinite(hv)]
+    ids, kept = _per_row(row_ids, h, "row_ids", "an integer array", "id", np.integer)
+    return ids.astype(np.int64)[kept]
 
 
 def as_row_priorities(row_priorities: object, h: object) -> np.ndarray | None:
@@ -175,17 +169,26 @@ def as_row_priorities(row_priorities: object, h: object) -> np.ndarray | None:
     keeps (those with a finite ``h``); None without priorities."""
     if row_priorities is None:
         return None
-    hv = np.asarray(h, dtype=float).reshape(-1)
-    pri = np.asarray(row_priorities)
-    if pri.shape != hv.shape or not np.issubdtype(pri.dtype, np.number):
-        raise InvalidValueError(
-            f"row_priorities must be a numeric array with one priority per row of h "
-            f"({hv.shape[0]}); got dtype {pri.dtype} and shape {pri.shape}"
-        )
+    pri, kept = _per_row(
+        row_priorities, h, "row_priorities", "a numeric array", "priority", np.number
+    )
     pri = pri.astype(float)
     if not np.isfinite(pri).all():
         raise InvalidValueError("row_priorities must be finite (they contain NaN or inf)")
-    return pri[np.isfinite(hv)]
+    return pri[kept]
+
+
+def _per_row(values, h, name: str, what: str, each: str, kind) -> tuple[np.ndarray, np.ndarray]:
+    """``values`` as an array with one entry of dtype ``kind`` per row of ``h`` (else an
+    error naming ``name``), and the mask of the rows :func:`as_rows` keeps."""
+    hv = np.asarray(h, dtype=float).reshape(-1)
+    arr = np.asarray(values)
+    if arr.shape != hv.shape or not np.issubdtype(arr.dtype, kind):
+        raise InvalidValueError(
+            f"{name} must be {what} with one {each} per row of h ({hv.shape[0]}); "
+            f"got dtype {arr.dtype} and shape {arr.shape}"
+        )
+    return arr, np.isfinite(hv)
 
 
 def normalised_rows(rows: tuple[np.ndarray, np.ndarray] | None, *per_row: np.ndarray | None):
