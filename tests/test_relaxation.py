@@ -107,7 +107,7 @@ def _least_excess(G, h, lo, hi, G_hard=None, h_hard=None):
     if G_hard is not None:
         A = np.vstack([A, np.hstack([G_hard, np.zeros((G_hard.shape[0], 1))])])
         b = np.concatenate([h, h_hard])
-    bounds = list(zip(lo, hi)) + [(0.0, None)]
+    bounds = list(zip(lo, hi, strict=True)) + [(0.0, None)]
     res = linprog(np.r_[np.zeros(k), 1.0], A_ub=A, b_ub=b, bounds=bounds, method="highs")
     assert res.status == 0
     return float(res.x[-1])

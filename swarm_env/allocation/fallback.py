@@ -162,9 +162,7 @@ def _relaxed(B, nu, w, priorities, lo, hi, G, h, tol, exact, hard=None):
     if not exact and not top.all() and not sol.top_exact:
         # the center out of reach too: every row of B in weighted least squares, the
         # center 100 times heavier than T and J (the priorities squared), under the rows
-        sol = elastic_solve(
-            B, nu, w, priorities, lo, hi, G, h, tol=tol, top_exact=False, hard=hard
-        )
+        sol = elastic_solve(B, nu, w, priorities, lo, hi, G, h, tol=tol, top_exact=False, hard=hard)
         iters += sol.iterations
     return sol, iters
 

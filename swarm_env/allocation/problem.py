@@ -117,7 +117,9 @@ class AllocationProblem:
 
     def without_rows(self) -> AllocationProblem:
         """The box-bounded problem (this one if it has no rows)."""
-        return self if self.rows is None else self.replace(rows=None, row_ids=None, row_priorities=None)
+        if self.rows is None:
+            return self
+        return self.replace(rows=None, row_ids=None, row_priorities=None)
 
     @property
     def row_tol(self) -> float:
