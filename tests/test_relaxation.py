@@ -188,3 +188,68 @@ def test_row_priorities_are_checked():
         qp.solve(B, nu, -5.0, 5.0, G=G, h=h, row_priorities=[1.0])
     with pytest.raises(InvalidValueError, match="row_priorities must be finite"):
         qp.solve(B, nu, -5.0, 5.0, G=G, h=h, row_priorities=[1.0, np.nan])
+    with pytest.raises(InvalidValueError, match="row_priorities must be a real array"):
+        qp.solve(B, nu, -5.0, 5.0, G=G, h=h, row_priorities=[1.0 + 1j, 0.0])
+
+
+def _conflict(seed: int, kinds=(4,) * 6 + (2,) * 6):
+    """Random rows on 2-4 of 16 forces that cannot all hold in the box |u| <= 1."""
+    rng = np.random.default_rng(seed)
+    k = 16
+    lo, hi = -np.ones(k), np.ones(k)
+    while True:
+        B = rng.normal(size=(4, k))
+        nu = rng.normal(size=4) * 0.3
+        G = np.zeros((len(kinds), k))
+        for i, nnz in enumerate(kinds):
+            G[i, rng.choice(k, nnz, replace=False)] = rng.normal(size=nnz)
+        G /= np.linalg.norm(G, axis=1)[:, None]
+        h = -np.abs(G).sum(axis=1) * rng.uniform(0.2, 0.8, len(kinds))
+        if _least_excess(G, h, lo, hi) > 1e-3:
+            return B, nu, G, h, lo, hi
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_three_levels_give_way_top_down_with_sparse_rows(seed):
+    """Three levels of sparse rows: each level's largest excess is within a percent of
+    the LP's least with every row above held at the excess it gave way by."""
+    import scipy.sparse as sp
+
+    B, nu, G, h, lo, hi = _conflict(300 + seed)
+    pri = np.r_[np.full(4, 2.0), np.ones(4), np.zeros(4)]
+    res = QPAllocator(4, 16).solve(B, nu, lo, hi, G=sp.csr_matrix(G), h=h, row_priorities=pri)
+    assert np.all(np.abs(res.u) <= 1.0 + 1e-12) and np.isfinite(res.u).all()
+    excess = np.maximum(G @ res.u - h, 0.0)
+    shared = QPAllocator(4, 16).solve(B, nu, lo, hi, G=G, h=h)
+    top = pri == 2.0
+    t_top = _least_excess(G[top], h[top], lo, hi)
+    assert t_top - 1e-7 <= excess[top].max() <= 1.01 * t_top + 1e-6
+    assert excess[top].max() <= np.maximum(G[top] @ shared.u - h[top], 0.0).max() + 1e-7
+    for level in (1.0, 0.0):
+        at, above = pri == level, pri > level
+        t = _least_excess(G[at], h[at], lo, hi, G[above], h[above] + excess[above] + 1e-9)
+        assert excess[at].max() <= 1.01 * t + 1e-6
+
+
+def test_a_ranked_solve_that_stalls_says_so(monkeypatch):
+    """When the interior-point method stops at its iteration limit on a ranked level, the
+    answer is still bounded and kept if it ranks better, and its status says the solver
+    was inaccurate instead of claiming a converged relaxation."""
+    import swarm_env.allocation.fallback as fallback
+    from swarm_env.allocation.elastic import ElasticSolution
+
+    B, nu, G, h, lo, hi = _conflict(100)
+    pri = np.r_[np.ones(6), np.zeros(6)]
+    honest = QPAllocator(4, 16).solve(B, nu, lo, hi, G=G, h=h, row_priorities=pri)
+    solve = fallback.elastic_solve
+
+    def stalled(*args, **kwargs):
+        sol = solve(*args, **kwargs)
+        if kwargs.get("hard") is None:
+            return sol
+        return ElasticSolution(sol.u, sol.row_excess, sol.top_exact, "PIQP_MAX_ITER_REACHED", 200)
+
+    monkeypatch.setattr(fallback, "elastic_solve", stalled)
+    res = QPAllocator(4, 16).solve(B, nu, lo, hi, G=G, h=h, row_priorities=pri)
+    np.testing.assert_array_equal(res.u, honest.u)  # the same forces ...
+    assert honest.status == "overridden" and res.status == "solver_inaccurate"  # ... said so

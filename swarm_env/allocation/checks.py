@@ -170,7 +170,7 @@ def as_row_priorities(row_priorities: object, h: object) -> np.ndarray | None:
     if row_priorities is None:
         return None
     pri, kept = _per_row(
-        row_priorities, h, "row_priorities", "a numeric array", "priority", np.number
+        row_priorities, h, "row_priorities", "a real array", "priority", (np.integer, np.floating)
     )
     pri = pri.astype(float)
     if not np.isfinite(pri).all():
@@ -183,7 +183,8 @@ def _per_row(values, h, name: str, what: str, each: str, kind) -> tuple[np.ndarr
     error naming ``name``), and the mask of the rows :func:`as_rows` keeps."""
     hv = np.asarray(h, dtype=float).reshape(-1)
     arr = np.asarray(values)
-    if arr.shape != hv.shape or not np.issubdtype(arr.dtype, kind):
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    if arr.shape != hv.shape or not any(np.issubdtype(arr.dtype, k) for k in kinds):
         raise InvalidValueError(
             f"{name} must be {what} with one {each} per row of h ({hv.shape[0]}); "
             f"got dtype {arr.dtype} and shape {arr.shape}"

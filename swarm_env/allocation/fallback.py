@@ -132,11 +132,13 @@ def relaxed_rows_solve(
     levels = np.unique(row_priorities)[::-1]  # the highest first
     row_tol = TOLERANCES.row_tolerance(h)
     if levels.size > 1 and np.any(sol.row_excess[row_priorities > levels[-1]] > row_tol):
-        u, it = _ranked_solve(B, nu, w, priorities, lo, hi, G, h, tol, row_priorities)
+        ranked = _ranked_solve(B, nu, w, priorities, lo, hi, G, h, tol, row_priorities)
+        u, it, converged = ranked
         iters += it
-        excess = np.maximum(G @ u - h, 0.0)
-        if _ranked_better(excess, sol.row_excess, row_priorities, levels, row_tol):
-            return u, iters, True
+        if u is not None:
+            excess = np.maximum(G @ u - h, 0.0)
+            if _ranked_better(excess, sol.row_excess, row_priorities, levels, row_tol):
+                return u, iters, converged
     return sol.u, iters, sol.converged
 
 
@@ -170,16 +172,20 @@ def _relaxed(B, nu, w, priorities, lo, hi, G, h, tol, exact, hard=None):
 def _ranked_solve(B, nu, w, priorities, lo, hi, G, h, tol, row_priorities):
     """The rows relaxed level by level, the highest first (preemptive goal programming):
     each level's rows are the elastic rows of one solve in which the levels above are
-    hard at the excess found for them plus the row tolerance
-    (:func:`~.elastic.elastic_solve`'s ``hard`` rows) and the levels below are left out;
-    the last solve, with the lowest level elastic, is the answer. Returns ``(u,
-    iterations)``; the caller compares it with the one-level answer level by level (hard
-    rows without an interior can stop the interior-point method short)."""
+    hard, each row at the excess it gave way by in its own level's solve plus the row
+    tolerance (:func:`~.elastic.elastic_solve`'s ``hard`` rows: a row that held keeps
+    holding, one that gave way gives way no further), and the levels below are left
+    out; the last solve, with the lowest level elastic, is the answer. Returns ``(u,
+    iterations, converged)``, ``converged`` the last solve's; ``u`` is None when a middle
+    level's answer broke the rows held above it (the rows held below would then have
+    no common point). The caller compares ``u`` with the one-level answer level by
+    level (hard rows without an interior can stop the interior-point method short)."""
     G = sp.csr_matrix(G) if sp.issparse(G) else np.asarray(G)
     margin = TOLERANCES.row_tolerance(h)
     held_G, held_h = [], []
     iters = 0
-    for level in np.unique(row_priorities)[::-1]:
+    levels = np.unique(row_priorities)[::-1]
+    for n, level in enumerate(levels):
         rows = np.flatnonzero(row_priorities == level)
         Gl, hl = G[rows], h[rows]
         held = None
@@ -188,9 +194,12 @@ def _ranked_solve(B, nu, w, priorities, lo, hi, G, h, tol, row_priorities):
             held = (stack, np.concatenate(held_h))
         sol, it = _relaxed(B, nu, w, priorities, lo, hi, Gl, hl, tol, False, held)
         iters += it
+        last = n == levels.size - 1
+        if held is not None and not last and np.any(held[0] @ sol.u - held[1] > margin):
+            return None, iters, False
         held_G.append(Gl)
         held_h.append(hl + sol.row_excess + margin)
-    return sol.u, iters
+    return sol.u, iters, sol.converged
 
 
 def relaxed_result(B, nu, u, tol, iters, rows, box_ok) -> AllocationResult:
