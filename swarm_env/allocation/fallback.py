@@ -132,7 +132,7 @@ def relaxed_rows_solve(
     levels = np.unique(row_priorities)[::-1]  # the highest first
     row_tol = TOLERANCES.row_tolerance(h)
     if levels.size > 1 and np.any(sol.row_excess[row_priorities > levels[-1]] > row_tol):
-        ranked = _ranked_solve(B, nu, w, priorities, lo, hi, G, h, tol, row_priorities)
+        ranked = _ranked_solve(B, nu, w, priorities, lo, hi, G, h, tol, row_priorities, levels)
         u, it, converged = ranked
         iters += it
         if u is not None:
@@ -169,7 +169,7 @@ def _relaxed(B, nu, w, priorities, lo, hi, G, h, tol, exact, hard=None):
     return sol, iters
 
 
-def _ranked_solve(B, nu, w, priorities, lo, hi, G, h, tol, row_priorities):
+def _ranked_solve(B, nu, w, priorities, lo, hi, G, h, tol, row_priorities, levels):
     """The rows relaxed level by level, the highest first (preemptive goal programming):
     each level's rows are the elastic rows of one solve in which the levels above are
     hard, each row at the excess it gave way by in its own level's solve plus the row
@@ -179,12 +179,12 @@ def _ranked_solve(B, nu, w, priorities, lo, hi, G, h, tol, row_priorities):
     iterations, converged)``, ``converged`` the last solve's; ``u`` is None when a middle
     level's answer broke the rows held above it (the rows held below would then have
     no common point). The caller compares ``u`` with the one-level answer level by
-    level (hard rows without an interior can stop the interior-point method short)."""
+    level (hard rows without an interior can stop the interior-point method short).
+    ``levels``: the distinct priorities, the highest first."""
     G = sp.csr_matrix(G) if sp.issparse(G) else np.asarray(G)
     margin = TOLERANCES.row_tolerance(h)
     held_G, held_h = [], []
     iters = 0
-    levels = np.unique(row_priorities)[::-1]
     for n, level in enumerate(levels):
         rows = np.flatnonzero(row_priorities == level)
         Gl, hl = G[rows], h[rows]
