@@ -755,3 +755,18 @@ def test_rl_zoo3_trains_with_our_yaml(tmp_path):
     action, _ = model.predict(obs, deterministic=True)
     assert env.action_space.contains(action)
     env.close()
+
+
+def test_train_without_the_rl_extra_says_which_extra(monkeypatch, tmp_path, capsys):
+    """Without stable-baselines3 installed, `train` exits 2 naming the 'rl' extra (no
+    traceback)."""
+    import sys
+
+    from swarm_env.cli import main
+
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # as if not installed
+    code = main(["train", "--algo", "ppo", "--env", "EnergeticSwarmPointMass-v0",
+                 "--steps", "64", "--out", str(tmp_path / "t")])  # fmt: skip
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "stable_baselines3" in err and "swarm_env[rl]" in err

@@ -356,6 +356,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Modules of the 'rl' extra: a command that needs one says so when it is missing.
+_RL_MODULES = ("stable_baselines3", "torch", "tensorboard", "rich")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``energetic-swarm``."""
     parser = build_parser()
@@ -364,6 +368,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except (ValueError, TypeError, FileNotFoundError) as exc:
         print(f"energetic-swarm: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        if exc.name not in _RL_MODULES:
+            raise
+        print(
+            f"energetic-swarm: error: {args.command} needs {exc.name}, which comes with the "
+            "'rl' extra: pip install 'swarm_env[rl]' (install torch==2.13.0 first for the "
+            "CPU build)",
+            file=sys.stderr,
+        )
         return 2
 
 
