@@ -14,8 +14,11 @@ from swarm_env.core.safety import (
     acceleration_bounds,
     barrier_margin,
     barrier_rows,
+    free_acceleration,
+    free_jerk,
+    hold_lead,
 )
-from swarm_env.core.simulation import SwarmSimulation, initial_state
+from swarm_env.core.simulation import SwarmSimulation, initial_state, rk4_step
 from swarm_env.errors import InvalidValueError
 
 
@@ -60,15 +63,85 @@ def test_barrier_row_is_the_second_order_condition(seed):
         assert not G[row].reshape(x.shape)[others].any()
 
 
-def test_dropped_rows_cannot_be_violated_within_the_box():
+@pytest.mark.parametrize("seed", range(3))
+def test_held_barrier_row_is_the_condition_at_the_lead(seed):
+    """With the forces held over ``dt``, ``2 |dx| S (h - G u)`` is ``L + tau L'`` (``L =
+    b'' + (a1 + a2) b' + a1 a2 b``, ``S = 1 + tau (a1 + a2)``), ``L'`` taken by central
+    differences along the model's own flow with ``u`` held (interaction and damping on,
+    uneven masses), and ``tau`` the closed form of :func:`hold_lead`."""
+    rng = np.random.default_rng(seed)
+    m, dt = 7, 1 / 60
+    params = SwarmParams(
+        num_members=m, mass=rng.uniform(0.5, 2.0, m), damping=rng.uniform(0.2, 1.0, m)
+    )
+    model = SwarmModel(params)
+    x = rng.uniform(-3.0, 3.0, (m, 2))
+    v = rng.normal(scale=2.0, size=(m, 2))
+    u = rng.normal(size=(m, 2))
+    cfg = SafetyConfig(distance=0.6, rate=3.0, approach_rate=8.0)
+    a0 = free_acceleration(
+        model.gain, model.damping_rate, params.mass, v, model.interaction(x), None
+    )
+    j0 = free_jerk(model.gain, model.damping_rate, a0, model.interaction_rate(x, v))
+    inf = np.full(2 * m, np.inf)
+    G, h, pairs = barrier_rows(
+        x, v, a0, model.gain, cfg, -inf, inf, hold=dt, jerk_free=j0, damping_rate=model.damping_rate
+    )
+    G = G.toarray()
+    a1, a2 = cfg.first_rate, cfg.rate
+    tau = hold_lead(dt, a2)
+    # the lead weighs the hold by e^(a2 s): int s e^(a2 s) ds / int e^(a2 s) ds
+    s = np.linspace(0.0, dt, 20001)
+    w = np.exp(a2 * s)
+    assert tau == pytest.approx(np.trapezoid(s * w, s) / np.trapezoid(w, s), rel=1e-8)
+    assert 0.5 * dt < tau < 0.51 * dt
+
+    def flow(t, steps=8):
+        xs, vs, hh = x.copy(), v.copy(), t / steps
+        for _ in range(steps):
+            acc = model.acceleration(xs, vs, u)
+            xs, vs, _ = rk4_step(xs, vs, hh, acc, lambda a, b, _: model.acceleration(a, b, u))
+        return xs, vs
+
+    def cond(xs, vs, i, j):
+        acc = model.acceleration(xs, vs, u)
+        dx, dv, da = xs[i] - xs[j], vs[i] - vs[j], acc[i] - acc[j]
+        b = dx @ dx - cfg.distance**2
+        return 2 * dv @ dv + 2 * dx @ da + (a1 + a2) * 2 * dx @ dv + a1 * a2 * b
+
+    eps = 1e-5  # the close pairs' repulsion has large higher derivatives
+    (xp, vp), (xm, vm) = flow(eps), flow(-eps)
+    for row, (i, j) in enumerate(pairs):
+        lead = cond(x, v, i, j) + tau * (cond(xp, vp, i, j) - cond(xm, vm, i, j)) / (2 * eps)
+        r = np.linalg.norm(x[i] - x[j])
+        got = 2 * r * (1 + tau * (a1 + a2)) * (h[row] - G[row] @ u.ravel())
+        assert got == pytest.approx(lead, rel=1e-7, abs=1e-7)
+    # without a hold the row is the instant's
+    G0, h0, _ = barrier_rows(x, v, a0, model.gain, cfg, -inf, inf)
+    G1, h1, _ = barrier_rows(x, v, a0, model.gain, cfg, -inf, inf, hold=0.0, jerk_free=j0)
+    assert np.array_equal(h0, h1) and np.array_equal(G0.toarray(), G1.toarray())
+    with pytest.raises(InvalidValueError, match="jerk_free"):
+        barrier_rows(x, v, a0, model.gain, cfg, -inf, inf, hold=dt)
+
+
+@pytest.mark.parametrize("hold", [0.0, 0.05])
+def test_dropped_rows_cannot_be_violated_within_the_box(hold):
     for seed in range(10):
         x, v, gain, a_free = _state(seed, m=8)
         cfg = SafetyConfig(distance=0.6, rate=3.0)
         k = x.size
         lo, hi = np.full(k, -4.0), np.full(k, 3.0)
-        kept = barrier_rows(x, v, a_free, gain, cfg, lo, hi)
+        rng = np.random.default_rng(seed)
+        held = {}
+        if hold:
+            held = {
+                "hold": hold,
+                "jerk_free": rng.normal(scale=10.0, size=x.shape),
+                "damping_rate": rng.uniform(0.0, 2.0, x.shape[0]),
+            }
+        kept = barrier_rows(x, v, a_free, gain, cfg, lo, hi, **held)
         full, h_all, pairs_all = barrier_rows(
-            x, v, a_free, gain, cfg, np.full(k, -np.inf), np.full(k, np.inf)
+            x, v, a_free, gain, cfg, np.full(k, -np.inf), np.full(k, np.inf), **held
         )
         full = full.toarray()
         kept_pairs = set() if kept is None else {tuple(p) for p in kept[2]}
@@ -240,11 +313,20 @@ def test_barrier_margin_neighbour_search_finds_every_negative_pair():
     )
 
 
-@pytest.mark.parametrize("m, spread", [(45, False), (120, False), (300, True)])
-def test_barrier_rows_neighbour_search_equals_all_pairs(m, spread, monkeypatch):
-    """The per-member reaches find every row the all-pairs construction keeps (and
-    nothing it does not), also with a few fast members and uneven gains (``spread``)."""
+@pytest.mark.parametrize(
+    "m, spread, hold", [(45, False, 0.0), (120, False, 0.0), (300, True, 0.0), (120, False, 0.05),
+                        (300, True, 1 / 60)]
+)  # fmt: skip
+@pytest.mark.parametrize("search", ["kernel", "reach"])
+def test_barrier_rows_neighbour_search_equals_all_pairs(m, spread, hold, search, monkeypatch):
+    """The compiled every-pair test and, without it, the per-member reaches find every
+    row the all-pairs construction keeps (and nothing it does not), also with a few fast
+    members and uneven gains (``spread``), and with the forces held (the rows' lead, with
+    jerks and damping)."""
     import swarm_env.core.safety as safety
+
+    if search == "reach":
+        monkeypatch.setattr(safety.kernels, "available", lambda: False)
 
     rng = np.random.default_rng(m)
     x = rng.uniform(-0.6, 0.6, (m, 2)) * np.sqrt(m)
@@ -257,9 +339,16 @@ def test_barrier_rows_neighbour_search_equals_all_pairs(m, spread, monkeypatch):
         gain = rng.uniform(0.5, 1.5, m)
     lo, hi = np.full(2 * m, -17.0), np.full(2 * m, 17.0)
     cfg = SafetyConfig(distance=0.6, rate=3.0, approach_rate=8.0)
-    G, h, pairs = barrier_rows(x, v, a_free, gain, cfg, lo, hi)
+    held = {}
+    if hold:
+        held = {
+            "hold": hold,
+            "jerk_free": rng.normal(scale=20.0, size=(m, 2)),
+            "damping_rate": rng.uniform(0.0, 2.0, m),
+        }
+    G, h, pairs = barrier_rows(x, v, a_free, gain, cfg, lo, hi, **held)
     monkeypatch.setattr(safety, "ALL_PAIRS_BELOW", 10**9)  # every pair, no search
-    G_all, h_all, pairs_all = barrier_rows(x, v, a_free, gain, cfg, lo, hi)
+    G_all, h_all, pairs_all = barrier_rows(x, v, a_free, gain, cfg, lo, hi, **held)
     assert pairs.shape[0] < m * (m - 1) // 2
     np.testing.assert_array_equal(pairs, pairs_all)
     np.testing.assert_allclose(h, h_all, rtol=1e-12)

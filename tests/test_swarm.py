@@ -213,15 +213,39 @@ def test_compiled_interaction_equals_the_numpy_law(m, monkeypatch):
         model._interaction(x)
 
 
+@pytest.mark.parametrize("m", [5, 64, 257])
+def test_interaction_rate_is_the_derivative_along_the_motion(m, monkeypatch):
+    """d u_in / dt by central differences along ``x + s v``, numpy law and compiled kernel
+    (from 64 members) alike, in the plane and in space."""
+    from swarm_env.core import kernels
+
+    rng = np.random.default_rng(m)
+    for dim in (2, 3):
+        model = SwarmModel(SwarmParams(num_members=m, dim=dim, repulsion=3.0, attraction=0.7))
+        x = rng.uniform(-10.0, 10.0, (m, dim))
+        v = rng.normal(size=(m, dim))
+        rate = model.interaction_rate(x, v)
+        h = 1e-6
+        fd = (model.interaction(x + h * v) - model.interaction(x - h * v)) / (2 * h)
+        np.testing.assert_allclose(rate, fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
+        monkeypatch.setattr(kernels, "KERNEL_FROM", 10**9)  # the numpy law
+        slow = model.interaction_rate(x, v)
+        monkeypatch.undo()
+        np.testing.assert_allclose(rate, slow, rtol=1e-10, atol=1e-12 * np.abs(slow).max())
+
+
 @pytest.mark.parametrize("m", [2, 65, 400])
-def test_the_planes_kernel_is_the_general_kernel_bit_for_bit(m):
-    """The plane's kernel (each member's sum in registers) does the general kernel's
-    operations in its order: on the same members with a zero third coordinate the
-    general kernel gives the same bits."""
+def test_the_planes_vectorised_kernel_is_the_scalar_kernel_to_rounding(m):
+    """The plane's kernel (SIMD sums over every other member) against the scalar kernel
+    (each pair once, both members) on the same members with a zero third coordinate:
+    the same forces to rounding, the same smallest distance, 0 for coincident members."""
     from swarm_env.core import kernels
 
     x = np.random.default_rng(m).uniform(-10.0, 10.0, (m, 2))
     plane, d_plane = kernels.pair_interaction(x, 3.0, 0.7)
     space, d_space = kernels.pair_interaction(np.hstack([x, np.zeros((m, 1))]), 3.0, 0.7)
-    assert np.array_equal(plane, space[:, :2]) and np.all(space[:, 2] == 0.0)
-    assert d_plane == d_space
+    np.testing.assert_allclose(plane, space[:, :2], rtol=1e-12, atol=1e-13 * np.abs(space).max())
+    assert np.all(space[:, 2] == 0.0)
+    assert d_plane == pytest.approx(d_space, rel=1e-14)
+    x[m - 1] = x[0]
+    assert kernels.pair_interaction(x, 3.0, 0.7)[1] == 0.0

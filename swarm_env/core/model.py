@@ -156,6 +156,28 @@ class SwarmModel:
         # sum_j c_ij (x_i - x_j) = x_i sum_j c_ij - (c x)_i, no (M, M, n) product needed
         return x * coef.sum(axis=1)[:, None] - coef @ x, float(np.sqrt(r2_min))
 
+    def interaction_rate(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Time derivative of u_in along the motion, (M, n), N/s.
+
+        d/dt u_in_i = sum_{j != i} [c_ij dv_ij + (c'(r_ij) / r_ij) (dx_ij . dv_ij) dx_ij],
+        c(r) = A / r^2 - B / r, c'(r) / r = -2 A / r^4 + B / r^3 (dx = x_i - x_j,
+        dv = v_i - v_j).
+        """
+        x = self._check_state("x", x)
+        v = self._check_state("v", v)
+        A, B = self.params.repulsion, self.params.attraction
+        if self.num_members >= kernels.KERNEL_FROM and kernels.available():
+            return kernels.pair_interaction_rate(x, v, A, B)
+        dx = x[:, None, :] - x[None, :, :]
+        dv = v[:, None, :] - v[None, :, :]
+        r2 = np.einsum("ijk,ijk->ij", dx, dx)
+        r2.flat[:: self.num_members + 1] = np.inf  # no self-term
+        inv_r2 = 1.0 / r2
+        inv_r = np.sqrt(inv_r2)
+        c = A * inv_r2 - B * inv_r
+        q = (B * inv_r - 2.0 * A * inv_r2) * inv_r2 * np.einsum("ijk,ijk->ij", dx, dv)
+        return np.einsum("ij,ijk->ik", c, dv) + np.einsum("ij,ijk->ik", q, dx)
+
     def acceleration(
         self,
         x: np.ndarray,

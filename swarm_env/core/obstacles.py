@@ -48,7 +48,7 @@ from collections.abc import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from swarm_env.core.safety import SafetyConfig
+from swarm_env.core.safety import SafetyConfig, held_barrier, hold_lead
 from swarm_env.errors import InvalidValueError
 from swarm_env.validation import finite_array
 
@@ -86,6 +86,10 @@ def obstacle_rows(
     lo: np.ndarray,
     hi: np.ndarray,
     dense: bool = False,
+    *,
+    hold: float = 0.0,
+    jerk_free: np.ndarray | None = None,
+    damping_rate: np.ndarray | None = None,
 ) -> tuple[sp.csr_matrix | np.ndarray, np.ndarray] | None:
     """Rows ``G u <= h`` keeping every member ``config.distance`` from every fixed point.
 
@@ -101,6 +105,9 @@ def obstacle_rows(
         Force bounds: rows no force within them can violate are dropped.
     dense : bool
         Return ``G`` as a dense array (cheaper for a few dozen forces) instead of CSR.
+    hold, jerk_free, damping_rate
+        The forces' hold, s, the members' jerks without control and their ``b / m``, as
+        for :func:`~.safety.barrier_rows` (the points do not move).
 
     Returns
     -------
@@ -114,7 +121,14 @@ def obstacle_rows(
     i = np.repeat(np.arange(m), pts.shape[0])
     dx = x[i] - np.tile(pts, (m, 1))
     rates = (config.first_rate, config.rate)
-    return _point_rows(i, dx, v[i], a_free[i], config.distance, rates, gain, lo, hi, m, dense)
+    held = None
+    tau = hold_lead(hold, config.rate)
+    if tau > 0.0:
+        if jerk_free is None or damping_rate is None:
+            raise InvalidValueError("obstacle_rows with a hold needs jerk_free and damping_rate")
+        held = (tau, jerk_free[i], damping_rate[i])
+    args = (config.distance, rates, gain, lo, hi, m, dense, held)
+    return _point_rows(i, dx, v[i], a_free[i], *args)
 
 
 def lane_rows(
@@ -199,27 +213,23 @@ def pass_distance(speed: float, config: SafetyConfig) -> float:
     return math.sqrt(config.distance**2 + speed**2 * (a1 * a1 + a2 * a2) / (a1 * a2) ** 2)
 
 
-def _point_rows(i, dx, dv, da, distance, rates, gain, lo, hi, m, dense):
+def _point_rows(i, dx, dv, da, distance, rates, gain, lo, hi, m, dense, held=None):
     """Barrier rows of members ``i`` against points at ``-dx`` moving at ``v_i - dv`` with
     acceleration ``a0_i - da`` (module docstring), rows no force in the box can violate
-    dropped."""
+    dropped. ``held``: ``(tau, dj, beta)``, the lead of :func:`~.safety.hold_lead`, the
+    members' jerks without control relative to the points' and their damping rates."""
     n = dx.shape[1]
-    a1, a2 = rates
-    r2 = np.einsum("pk,pk->p", dx, dx)
-    r = np.sqrt(np.maximum(r2, 1e-24))
-    rhs = np.einsum("pk,pk->p", dv, dv) + np.einsum("pk,pk->p", dx, da)
-    rhs += (a1 + a2) * np.einsum("pk,pk->p", dx, dv) + 0.5 * a1 * a2 * (r2 - distance**2)
-    rhs /= r
-    nrm = dx / r[:, None]
+    tau, dj, beta = (0.0, None, 0.0) if held is None else held
+    rhs, w, _ = held_barrier(dx, dv, da, dj, distance, rates, tau, beta)
     # a row can bind only if some force in the box makes its left side exceed h
     bound = np.maximum(np.abs(lo), np.abs(hi)).reshape(m, n).max(axis=1)[i]
-    reach = gain[i] * np.abs(nrm).sum(axis=1) * bound
+    reach = gain[i] * np.abs(w).sum(axis=1) * bound
     keep = np.flatnonzero(~np.isfinite(reach) | (reach > rhs))
     if keep.size == 0:
         return None
     ik = i[keep]
     cols = ik[:, None] * n + np.arange(n)
-    vals = -gain[ik][:, None] * nrm[keep]
+    vals = -gain[ik][:, None] * w[keep]
     if dense:
         G = np.zeros((keep.size, m * n))
         G[np.arange(keep.size)[:, None], cols] = vals

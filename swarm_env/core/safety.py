@@ -42,7 +42,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from swarm_env.core import kernels
 from swarm_env.core.neighbours import ALL_PAIRS_BELOW, all_pairs, close_pairs, pairs_within_reach
+from swarm_env.errors import InvalidValueError
 from swarm_env.validation import positive_float
 
 __all__ = [
@@ -51,6 +53,9 @@ __all__ = [
     "barrier_margin",
     "barrier_rows",
     "free_acceleration",
+    "free_jerk",
+    "held_barrier",
+    "hold_lead",
     "speed_rows",
     "traction_rows",
 ]
@@ -98,6 +103,11 @@ class SafetyConfig:
         min_speed^2``: ``-t . a <= speed_rate (|v|^2 - min_speed^2) / (2 |v|)``. A
         differential-drive robot cannot follow a member that stops and sets off sideways
         (the DFL law is singular at zero speed); None for no limit.
+    sampled : bool
+        Ask the pair and fixed-point barriers of the force held over the control period
+        (zero-order hold), at the lead of :func:`hold_lead`, rather than at the tick's
+        instant only: the continuous-time condition met at each tick still lets a pair
+        drift inside ``D`` while the force is held (``docs/scale.md``).
 
     Raises
     ------
@@ -114,6 +124,7 @@ class SafetyConfig:
     speed: float | None = None
     speed_rate: float = 6.0
     min_speed: float | None = None
+    sampled: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "distance", positive_float("distance", self.distance))
@@ -127,6 +138,8 @@ class SafetyConfig:
                 object.__setattr__(self, name, positive_float(name, getattr(self, name)))
         coupling = positive_float("turn_coupling", self.turn_coupling, allow_zero=True)
         object.__setattr__(self, "turn_coupling", coupling)
+        if not isinstance(self.sampled, bool):
+            raise InvalidValueError(f"sampled must be True or False, got {self.sampled!r}")
 
     @property
     def first_rate(self) -> float:
@@ -229,6 +242,92 @@ def barrier_margin(
     return 2.0 * np.einsum("pk,pk->p", dx, dv) + rate * b, i, j
 
 
+def hold_lead(hold: float, rate: float) -> float:
+    """``tau``, s: the lead at which the barrier condition is asked of a force held ``hold``
+    s (zero-order hold).
+
+    With ``psi = b' + alpha_1 b`` and ``L = psi' + alpha_2 psi``, ``psi`` falls over the hold
+    no faster than ``e^(-alpha_2 s)`` exactly when ``int_0^hold e^(alpha_2 s) L(s) ds >= 0``.
+    To first order in the hold, ``L(s) = L + s L'`` and that integral is ``L + tau L'``
+    (times a positive factor) with ``tau = hold / (1 - e^(-alpha_2 hold)) - 1 / alpha_2``
+    (``hold / 2`` as ``alpha_2 hold -> 0``). 0 for no hold.
+    """
+    if hold <= 0.0:
+        return 0.0
+    x = rate * hold
+    if x < 1e-6:
+        return 0.5 * hold
+    return hold / -math.expm1(-x) - 1.0 / rate
+
+
+def held_barrier(
+    dx: np.ndarray,
+    dv: np.ndarray,
+    da: np.ndarray,
+    dj: np.ndarray | None,
+    distance: float | np.ndarray,
+    rates: tuple[float, float],
+    tau: float = 0.0,
+    damping_i: np.ndarray | float = 0.0,
+    damping_j: np.ndarray | float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Right sides and directions of barrier rows ``-w_i . g_i u_i + w_j . g_j u_j <= h``.
+
+    For ``b = |dx|^2 - D^2`` and ``L = b'' + (a1 + a2) b' + a1 a2 b`` the row is
+    ``L + tau L' >= 0`` (:func:`hold_lead`), divided by ``2 |dx| (1 + tau (a1 + a2))`` so
+    that ``w = n`` without a hold. With the forces held, ``a_i = a0_i + g_i u_i`` and
+    ``a_i' = j0_i - beta_i g_i u_i`` (``j0`` the jerk without control, ``beta`` the damping
+    rate ``b / m``), so
+
+        L' = 6 dv . da + 2 dx . da' + (a1 + a2) (2 |dv|^2 + 2 dx . da) + 2 a1 a2 dx . dv
+
+    is affine in the forces too: ``w_i = ((1 + tau (a1 + a2 - beta_i)) n + 3 tau dv / |dx|)
+    / (1 + tau (a1 + a2))``.
+
+    Parameters
+    ----------
+    dx, dv, da : (p, n) arrays
+        Relative position, velocity and acceleration without control, ``i`` minus ``j``.
+    dj : (p, n) array or None
+        Relative jerk without control (needed when ``tau > 0``).
+    distance : float or (p,) array, m
+    rates : (a1, a2), 1/s
+    tau : float, s
+    damping_i, damping_j : float or (p,) arrays, 1/s
+
+    Returns
+    -------
+    h : (p,) array, m/s^2
+    w_i, w_j : (p, n) arrays
+    """
+    a1, a2 = rates
+    k1, k2 = a1 + a2, a1 * a2
+    r2 = np.einsum("pk,pk->p", dx, dx)
+    r = np.sqrt(np.maximum(r2, 1e-24))
+    dvdv = np.einsum("pk,pk->p", dv, dv)
+    dxdv = np.einsum("pk,pk->p", dx, dv)
+    dxda = np.einsum("pk,pk->p", dx, da)
+    rhs = dvdv + dxda + k1 * dxdv + 0.5 * k2 * (r2 - np.square(distance))
+    nrm = dx / r[:, None]
+    if tau <= 0.0:
+        return rhs / r, nrm, nrm
+    lead = 3.0 * np.einsum("pk,pk->p", dv, da) + np.einsum("pk,pk->p", dx, dj)
+    rhs += tau * (lead + k1 * (dvdv + dxda) + k2 * dxdv)
+    scale = 1.0 + tau * k1
+    tilt = (3.0 * tau / scale) * dv / r[:, None]
+    w_i = ((1.0 + tau * (k1 - np.asarray(damping_i))) / scale)[..., None] * nrm + tilt
+    w_j = ((1.0 + tau * (k1 - np.asarray(damping_j))) / scale)[..., None] * nrm + tilt
+    return rhs / (r * scale), w_i, w_j
+
+
+def free_jerk(
+    gain: np.ndarray, damping_rate: np.ndarray, a_free: np.ndarray, interaction_rate: np.ndarray
+) -> np.ndarray:
+    """Member jerks without control, ``g d(u_in)/dt - (b / m) a_free``, (M, n), m/s^3 (the
+    disturbance held)."""
+    return gain[:, None] * interaction_rate - damping_rate[:, None] * a_free
+
+
 def barrier_rows(
     x: np.ndarray,
     v: np.ndarray,
@@ -238,6 +337,10 @@ def barrier_rows(
     lo: np.ndarray,
     hi: np.ndarray,
     dense: bool = False,
+    *,
+    hold: float = 0.0,
+    jerk_free: np.ndarray | None = None,
+    damping_rate: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Rows ``G u <= h`` of the pairwise barriers that the box ``[lo, hi]`` can violate.
 
@@ -250,6 +353,13 @@ def barrier_rows(
     config : SafetyConfig
     lo, hi : (M n,) arrays, N
         Force bounds (``+-inf`` allowed).
+    hold : float, s
+        How long the forces are held (the control period): the condition is asked at the
+        lead :func:`hold_lead` (:func:`held_barrier`). 0: at the instant only.
+    jerk_free : (M, n) array, m/s^3
+        Jerks without control (:func:`free_jerk`), needed with a hold.
+    damping_rate : (M,) array, 1/s
+        ``b / m``, needed with a hold.
 
     Returns
     -------
@@ -261,56 +371,82 @@ def barrier_rows(
     """
     m, n = x.shape
     a1, a2 = config.first_rate, config.rate
+    tau = hold_lead(hold, a2)
+    if tau > 0.0 and (jerk_free is None or damping_rate is None):
+        raise InvalidValueError("barrier_rows with a hold needs jerk_free and damping_rate")
     bound = float(np.max(np.maximum(np.abs(lo), np.abs(hi))))
-    # Neighbour search: with s_i = |v_i - vbar| and e_i = |a_i - abar| (about the swarm's
-    # means), a pair has |dv| <= s_i + s_j and |da| <= e_i + e_j, so its row
-    # ``rhs >= (a1 a2 (r^2 - D^2) / 2) / r - |da| - (a1 + a2) |dv|`` can exceed its largest
-    # value over the box, ``(g_i + g_j) sqrt(n) max|bound|``, only within
-    # ``r*(c_i + c_j)``, ``c_i = g_i sqrt(n) max|bound| + e_i + (a1 + a2) s_i`` and
-    # ``r*(c) = (c + sqrt(c^2 + (a1 a2 D)^2)) / (a1 a2)``. As ``r*(c_i + c_j) <= r*(c_i) +
-    # r*(c_j)`` (the triangle inequality on ``(c, a1 a2 D)``), each member's reach
-    # ``r*(c_i)`` bounds its part: the pairs farther apart than the sum cannot bind and
-    # are never formed.
+    # Neighbour search: with s_i = |v_i - vbar|, e_i = |a_i - abar| and f_i = |j_i - jbar|
+    # (about the swarm's means), a pair has |dv| <= s_i + s_j, |da| <= e_i + e_j and
+    # |dj| <= f_i + f_j, so (held_barrier, r >= D, S = 1 + tau (a1 + a2)) its row's
+    # ``h >= (a1 a2 / S) (r^2 - D^2) / (2 r) - |da| - ((a1 + a2 + tau a1 a2) / S) |dv|
+    # - (3 tau / (S D)) |dv| |da| - (tau / S) |dj|`` can exceed its largest value over the
+    # box, ``(g_i |w_i|_1 + g_j |w_j|_1) max|bound|``, only within ``r*(c_i + c_j)``, with
+    # every cross term bounded by the swarm's largest e and g, ``c_i`` linear in the
+    # member's own s, e, f and ``r*(c) = (c + sqrt(c^2 + (k D)^2)) / k``, ``k = a1 a2 / S``.
+    # As ``r*(c_i + c_j) <= r*(c_i) + r*(c_j)`` (the triangle inequality on ``(c, k D)``),
+    # each member's reach ``r*(c_i)`` bounds its part: the pairs farther apart than the
+    # sum cannot bind and are never formed. Without a hold, ``c_i = g_i sqrt(n) max|bound|
+    # + e_i + (a1 + a2) s_i``.
     if np.isfinite(bound) and m >= ALL_PAIRS_BELOW:
         dv = v - v.mean(axis=0)
         da = a_free - a_free.mean(axis=0)
         speed = np.sqrt(np.einsum("ij,ij->i", dv, dv))
         accel = np.sqrt(np.einsum("ij,ij->i", da, da))
-        c = gain * (math.sqrt(n) * bound) + accel + (a1 + a2) * speed
-        k2 = a1 * a2
-        reach_i = (c + np.sqrt(c * c + (k2 * config.distance) ** 2)) / k2
-        i, j = pairs_within_reach(x, reach_i * (1.0 + 1e-9))
+        push = gain * (math.sqrt(n) * bound)
+        if tau > 0.0:
+            scale = 1.0 + tau * (a1 + a2)
+            dj = jerk_free - jerk_free.mean(axis=0)
+            jerk = np.sqrt(np.einsum("ij,ij->i", dj, dj))
+            cross = 2.0 * float(accel.max()) + 2.0 * math.sqrt(n) * bound * float(gain.max())
+            c = (
+                push * np.abs(1.0 + tau * (a1 + a2 - damping_rate))
+                + tau * jerk
+                + (a1 + a2 + tau * a1 * a2) * speed
+                + (3.0 * tau / config.distance) * cross * speed
+            ) / scale + accel
+            k2 = a1 * a2 / scale
+        else:
+            c = push + accel + (a1 + a2) * speed
+            k2 = a1 * a2
+        reach_i = (c + np.sqrt(c * c + (k2 * config.distance) ** 2)) / k2 * (1.0 + 1e-9)
+        if n == 2 and kernels.available():  # every pair, the row's test in the kernel
+            i, j = kernels.barrier_candidates(
+                x, v, a_free, jerk_free, gain, damping_rate, reach_i, bound,
+                config.distance, (a1, a2), tau,
+            )  # fmt: skip
+        else:
+            i, j = pairs_within_reach(x, reach_i)
     else:
         i, j = all_pairs(m)
     if i.size == 0:
         return None
-    state = np.concatenate([x, v, a_free], axis=1)
-    diff = (state[i] - state[j]).reshape(-1, 3, n)  # (pairs, [dx, dv, da], n)
-    dx = diff[:, 0]
-    dots = np.einsum("pk,pqk->pq", dx, diff)  # dx.dx, dx.dv, dx.da
-    dvdv = np.einsum("pk,pk->p", diff[:, 1], diff[:, 1])
-    r2 = dots[:, 0]
-    r = np.sqrt(r2)
-    rhs = dvdv + dots[:, 2] + (a1 + a2) * dots[:, 1]
-    rhs += 0.5 * a1 * a2 * (r2 - config.distance**2)
-    rhs /= r
-    nrm = dx / r[:, None]
+    parts = [x, v, a_free] if tau <= 0.0 else [x, v, a_free, jerk_free]
+    state = np.concatenate(parts, axis=1)
+    diff = (state[i] - state[j]).reshape(-1, len(parts), n)  # (pairs, [dx, dv, da, dj], n)
+    beta_i = beta_j = 0.0
+    if tau > 0.0:
+        beta_i, beta_j = damping_rate[i], damping_rate[j]
+        dj = diff[:, 3]
+    else:
+        dj = None
+    rhs, w_i, w_j = held_barrier(
+        diff[:, 0], diff[:, 1], diff[:, 2], dj, config.distance, (a1, a2), tau, beta_i, beta_j
+    )
     # A row can bind only if some force within the box makes its left side exceed h. Its
-    # largest value over the box is at most (g_i + g_j) |n|_1 max|bound| (the exact value,
-    # sum_k max(c_k lo_k, c_k hi_k), needs more work for little gain): rows below that
-    # are dropped, a few that could not bind are kept (harmless).
+    # largest value over the box is at most (g_i |w_i|_1 + g_j |w_j|_1) max|bound| (the
+    # exact value, sum_k max(c_k lo_k, c_k hi_k), needs more work for little gain): rows
+    # below that are dropped, a few that could not bind are kept (harmless).
     if np.isfinite(bound):
-        reach = (gain[i] + gain[j]) * np.abs(nrm).sum(axis=1) * bound
+        reach = (gain[i] * np.abs(w_i).sum(axis=1) + gain[j] * np.abs(w_j).sum(axis=1)) * bound
         keep = np.flatnonzero(reach > rhs)
     else:  # an unbounded force can violate any row
         keep = np.arange(i.size)
     if keep.size == 0:
         return None
     ik, jk = i[keep], j[keep]
-    nk = nrm[keep]
     # Sparse rows: each touches the 2 n forces of its two members.
     cols = np.concatenate([ik[:, None] * n + np.arange(n), jk[:, None] * n + np.arange(n)], axis=1)
-    vals = np.concatenate([-gain[ik][:, None] * nk, gain[jk][:, None] * nk], axis=1)
+    vals = np.concatenate([-gain[ik][:, None] * w_i[keep], gain[jk][:, None] * w_j[keep]], axis=1)
     return _matrix(cols, vals, m * n, dense), rhs[keep], np.stack([ik, jk], axis=1)
 
 

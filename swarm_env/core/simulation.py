@@ -28,6 +28,7 @@ from swarm_env.core.safety import (
     acceleration_bounds,
     barrier_rows,
     free_acceleration,
+    free_jerk,
     speed_rows,
     traction_rows,
 )
@@ -319,7 +320,12 @@ class SwarmSimulation:
         if cfg.acceleration is not None:
             lo, hi = acceleration_bounds(a_free, model.gain, cfg.acceleration, lo, hi)
         dense = k <= DENSE_ROWS_BELOW  # small swarms: dense rows cost less than sparse ones
-        found = barrier_rows(self.x, self.v, a_free, model.gain, cfg, lo, hi, dense)
+        held = {}
+        if cfg.sampled:  # the forces are held over the control period
+            rate = model.interaction_rate(self.x, self.v)
+            jerk = free_jerk(model.gain, model.damping_rate, a_free, rate)
+            held = {"hold": self.dt, "jerk_free": jerk, "damping_rate": model.damping_rate}
+        found = barrier_rows(self.x, self.v, a_free, model.gain, cfg, lo, hi, dense, **held)
         pairs = 0 if found is None else found[0].shape[0]
         traction = traction_rows(self.v, a_free, model.gain, cfg, dense)
         reach = cfg.acceleration if cfg.acceleration is not None else np.inf
@@ -329,7 +335,7 @@ class SwarmSimulation:
         fixed = lanes = None
         if self.obstacles is not None:
             fixed = obstacle_rows(
-                self.x, self.v, a_free, model.gain, self.obstacles, cfg, lo, hi, dense
+                self.x, self.v, a_free, model.gain, self.obstacles, cfg, lo, hi, dense, **held
             )
             lanes = self._lane_rows(a_free, cfg, lo, hi, dense)
         found = None if found is None else (*found[:2], found[2][:, 0] * M + found[2][:, 1])
