@@ -16,28 +16,48 @@ WHAT = ("all", "allocation", "model", "robots", "env", "envelope", "scale")
 __all__ = ["WHAT", "bench_model", "run_benchmarks"]
 
 
-def bench_model(sizes=(6, 20, 100, 1000), *, quick: bool = False) -> list[dict]:
-    """Cost of one model evaluation (interaction + outputs + drift + B) and one RK4 step."""
+def bench_model(sizes=(6, 20, 100, 300, 1000), *, quick: bool = False) -> list[dict]:
+    """Cost of one model evaluation (interaction + outputs + drift + B), of the interaction
+    alone and of its time derivative (the held barriers' jerk), with, from
+    :data:`~swarm_env.core.kernels.KERNEL_FROM` members, the interaction by the numpy law
+    and by the scalar kernel (each pair once) timed in the same run, as ratios to the
+    plane's vectorised kernel."""
+    from swarm_env.core import kernels
     from swarm_env.core.model import SwarmModel
     from swarm_env.core.params import SwarmParams
 
     rows = []
     rng = np.random.default_rng(0)
     for m in sizes:
-        model = SwarmModel(SwarmParams(num_members=m))
+        params = SwarmParams(num_members=m)
+        model = SwarmModel(params)
         x = rng.uniform(-np.sqrt(m), np.sqrt(m), (m, 2))
         v = rng.normal(size=(m, 2))
         kw = {"min_time": 0.05 if quick else 0.2, "repeats": 3 if quick else 5}
         t_int = time_call(lambda model=model, x=x: model.interaction(x), **kw)
         t_eval = time_call(lambda model=model, x=x, v=v: model.evaluate(x, v), **kw)
-        rows.append(
-            {
-                "members": m,
-                "interaction_us": t_int * 1e6,
-                "evaluate_us": t_eval * 1e6,
-                "us_per_member": t_eval * 1e6 / m,
-            }
-        )
+        t_rate = time_call(lambda model=model, x=x, v=v: model.interaction_rate(x, v), **kw)
+        row = {
+            "members": m,
+            "interaction_us": t_int * 1e6,
+            "rate_us": t_rate * 1e6,
+            "evaluate_us": t_eval * 1e6,
+            "us_per_member": t_eval * 1e6 / m,
+            "numpy/kernel": "-",  # the numpy law below KERNEL_FROM
+            "scalar/kernel": "-",
+        }
+        if m >= kernels.KERNEL_FROM and kernels.available():
+            saved = kernels.KERNEL_FROM
+            kernels.KERNEL_FROM = 10**9  # the numpy law
+            try:
+                t_np = time_call(lambda model=model, x=x: model.interaction(x), **kw)
+            finally:
+                kernels.KERNEL_FROM = saved
+            A, B = params.repulsion, params.attraction
+            t_sc = time_call(lambda x=x, A=A, B=B: kernels._compiled(x, A, B), **kw)
+            row["numpy/kernel"] = t_np / t_int
+            row["scalar/kernel"] = t_sc / t_int
+        rows.append(row)
     return rows
 
 

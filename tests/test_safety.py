@@ -177,6 +177,43 @@ def test_safety_config_validates():
         SafetyConfig(rate=-1.0)
     with pytest.raises(InvalidValueError, match="acceleration"):
         SafetyConfig(acceleration=float("nan"))
+    with pytest.raises(InvalidValueError, match="sampled must be True, False or None"):
+        SafetyConfig(sampled="yes")
+
+
+def test_the_hold_is_asked_of_the_point_masses_and_not_of_the_robots(monkeypatch):
+    """``sampled=None``: the swarm model's own loop passes the control period as the hold
+    (and the jerks) to the barrier rows, the robots' two-loop scheme the instant's
+    condition (its D keeps a tracking margin); an explicit True or False is kept."""
+    import dataclasses
+
+    import swarm_env.core.simulation as simulation
+    from swarm_env.scenarios.wmr_circle import WmrConfig, build_simulation, build_two_loop
+
+    holds = []
+    rows = simulation.barrier_rows
+
+    def spy(*args, **held):
+        holds.append(held.get("hold", 0.0))
+        return rows(*args, **held)
+
+    monkeypatch.setattr(simulation, "barrier_rows", spy)
+    config = WmrConfig(seed=0)
+    sim = build_simulation(config)
+    sim.reset(*config.initial_state(np.random.default_rng(0)))
+    sim.step()
+    assert holds == [pytest.approx(1 / 60)]
+    loop = build_two_loop(config)
+    try:
+        assert loop.sim.safety.sampled is False
+    finally:
+        loop.world.close()
+    forced = dataclasses.replace(config, safety=dataclasses.replace(config.safety, sampled=True))
+    loop = build_two_loop(forced)
+    try:
+        assert loop.sim.safety.sampled is True
+    finally:
+        loop.world.close()
 
 
 def _pair(safety, potential: float = 0.04):

@@ -103,11 +103,16 @@ class SafetyConfig:
         min_speed^2``: ``-t . a <= speed_rate (|v|^2 - min_speed^2) / (2 |v|)``. A
         differential-drive robot cannot follow a member that stops and sets off sideways
         (the DFL law is singular at zero speed); None for no limit.
-    sampled : bool
-        Ask the pair and fixed-point barriers of the force held over the control period
-        (zero-order hold), at the lead of :func:`hold_lead`, rather than at the tick's
-        instant only: the continuous-time condition met at each tick still lets a pair
-        drift inside ``D`` while the force is held (``docs/scale.md``).
+    sampled : bool or None
+        True: ask the pair and fixed-point barriers of the force held over the control
+        period (zero-order hold), at the lead of :func:`hold_lead`, rather than at the
+        tick's instant only (the continuous-time condition met at each tick still lets a
+        pair drift inside ``D`` while the force is held, by about 0.1 mm at 1,000 point
+        masses; ``docs/scale.md``). False: the instant's condition. None (default): held
+        where the members are the bodies (the swarm model's own loop, whose ``D`` is the
+        distance to keep), the instant's for the robots' two-loop scheme, whose ``D``
+        keeps 0.1 m over the robots' collision distance for tracking errors
+        (:func:`~swarm_env.scenarios.wmr_circle.build_two_loop`).
 
     Raises
     ------
@@ -124,7 +129,7 @@ class SafetyConfig:
     speed: float | None = None
     speed_rate: float = 6.0
     min_speed: float | None = None
-    sampled: bool = True
+    sampled: bool | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "distance", positive_float("distance", self.distance))
@@ -138,8 +143,8 @@ class SafetyConfig:
                 object.__setattr__(self, name, positive_float(name, getattr(self, name)))
         coupling = positive_float("turn_coupling", self.turn_coupling, allow_zero=True)
         object.__setattr__(self, "turn_coupling", coupling)
-        if not isinstance(self.sampled, bool):
-            raise InvalidValueError(f"sampled must be True or False, got {self.sampled!r}")
+        if self.sampled is not None and not isinstance(self.sampled, bool):
+            raise InvalidValueError(f"sampled must be True, False or None, got {self.sampled!r}")
 
     @property
     def first_rate(self) -> float:

@@ -321,7 +321,7 @@ class SwarmSimulation:
             lo, hi = acceleration_bounds(a_free, model.gain, cfg.acceleration, lo, hi)
         dense = k <= DENSE_ROWS_BELOW  # small swarms: dense rows cost less than sparse ones
         held = {}
-        if cfg.sampled:  # the forces are held over the control period
+        if cfg.sampled is not False:  # the forces are held over the control period
             rate = model.interaction_rate(self.x, self.v)
             jerk = free_jerk(model.gain, model.damping_rate, a_free, rate)
             held = {"hold": self.dt, "jerk_free": jerk, "damping_rate": model.damping_rate}

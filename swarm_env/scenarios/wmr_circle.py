@@ -383,6 +383,12 @@ def build_two_loop(
             f"safety.distance={config.safety.distance} m must exceed the robots' collision "
             f"distance 2 x {world.robot.body_radius} m (plus a margin for tracking errors)"
         )
+    if config.safety is not None and config.safety.sampled is None:
+        # the robots' D keeps 0.1 m for tracking errors: the instant's barrier (the hold's
+        # drift is about 0.1 mm; docs/robustness.md has what the hold did to a failure)
+        config = dataclasses.replace(
+            config, safety=dataclasses.replace(config.safety, sampled=False)
+        )
     if not config.faults.active:
         return TwoLoop(build_simulation(config), world, config.loop)
     return TwoLoop(
