@@ -2,7 +2,7 @@
 <!--
   Differential-drive robot for swarm_env (own design, MIT like the package).
 
-  This file is the single source of the robot's parameters: swarm_env.robot_model.RobotModel
+  This file is the single source of the robot's parameters: swarm_env.robots.model.RobotModel
   parses the wheel radius (wheel geometry), the axle length (distance between the two wheel
   joint origins) and the wheel speed limit (joint <limit velocity>) from it, and
   swarm_env.robots.RobotWorld reads the motor torque from <limit effort> via PyBullet.

@@ -1,8 +1,9 @@
 """Speed benchmarks: every figure is a ratio or a time measured in the same run.
 
-``energetic-swarm bench [allocation|model|robots|env|all]`` and ``python -m benchmarks
-[... | envelope]`` print tables; none of this is asserted in the tests (machines are
-noisy). ``envelope`` sweeps a small envelope grid with 1 and with 2 workers (minutes).
+``energetic-swarm bench [allocation|model|robots|env|envelope|scale|all]`` and ``python -m
+benchmarks [...]`` print tables; none of this is asserted in the tests (machines are
+noisy). ``envelope`` sweeps a small envelope grid with 1 and with 2 workers (minutes);
+``scale`` splits a control tick into its parts from 6 to 1,000 members.
 """
 
 from __future__ import annotations

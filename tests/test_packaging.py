@@ -85,6 +85,11 @@ with contextlib.redirect_stdout(io.StringIO()):
     argv += ["--episodes", "1", "--steps", "5", "--no-transfer", "--quiet", "--out", str(out)]
     assert main(argv) == 0
     assert (out / "comparison.csv").read_text().count("ppo-pointmass-") == 2
+# the benchmarks are not in the wheel: outside a checkout the command says so (exit 2)
+err = io.StringIO()
+with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+    assert main(["bench", "model", "--quick"]) == 2
+assert "source checkout" in err.getvalue(), err.getvalue()
 print("ok")
 """
 
@@ -134,6 +139,23 @@ def _setup_packages() -> list[str]:
         os.chdir(cwd)
         setuptools.setup = real
     return captured["packages"]
+
+
+def test_an_editable_install_finds_its_benchmarks_from_any_directory(tmp_path):
+    """``energetic-swarm bench`` from outside the checkout: the benchmarks beside the
+    imported package (an editable install) are found, not refused."""
+    code = (
+        "from swarm_env.cli.args import benchmarks_module\n"
+        "m = benchmarks_module()\n"
+        "import pathlib, sys\n"
+        "print(pathlib.Path(m.__file__).resolve().parent.parent, callable(m.run_benchmarks))"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, env=env, check=True,
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert out.stdout.split() == [str(ROOT), "True"]
 
 
 def test_every_folder_of_code_is_a_found_package():

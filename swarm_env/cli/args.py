@@ -42,8 +42,9 @@ non_negative_float = arg_type(_positive_float, allow_zero=True)
 
 
 def benchmarks_module():
-    """``benchmarks.run`` when the checkout's ``benchmarks/`` is importable (``python -m
-    benchmarks`` from a clone puts it on the path); the benchmarks are not installed.
+    """``benchmarks.run`` of the source checkout (the benchmarks are not installed): on the
+    path already (``python -m benchmarks`` from a clone), or found in the current
+    directory or beside the imported ``swarm_env`` package (an editable install).
 
     Raises
     ------
@@ -51,11 +52,22 @@ def benchmarks_module():
         Outside a checkout, saying what to run instead.
     """
     import importlib
+    import sys
+    from pathlib import Path
 
     try:
         return importlib.import_module("benchmarks.run")
     except ImportError:
-        raise MissingFileError(
-            "the benchmarks ship with the source checkout, not the installed package: run "
-            "`python -m benchmarks ...` from the root of a clone of the repository"
-        ) from None
+        pass
+    package_root = Path(__file__).resolve().parents[2]
+    for root in (Path.cwd(), package_root):
+        if (root / "benchmarks" / "run.py").is_file():
+            sys.path.insert(0, str(root))
+            try:
+                return importlib.import_module("benchmarks.run")
+            except ImportError:
+                sys.path.remove(str(root))
+    raise MissingFileError(
+        "the benchmarks ship with the source checkout, not the installed package: run "
+        "`python -m benchmarks ...` from the root of a clone of the repository"
+    ) from None

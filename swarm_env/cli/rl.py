@@ -177,7 +177,9 @@ def _cmd_sbs(args: argparse.Namespace) -> int:
 
 
 def _add_train_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", default=None, help="YAML file replacing configs/<algo>.yaml")
+    p.add_argument(
+        "--config", default=None, help="YAML file replacing the packaged agents/<algo>.yml"
+    )
     p.add_argument(
         "--hyperparams",
         nargs="+",
@@ -209,7 +211,8 @@ def register(subparsers: Any) -> None:
         required=True,
         help=(
             "comma-separated: expert, zero, random, a shipped model (ppo-pointmass-virtual, "
-            "ppo-pointmass-residual) or PATH.zip; NAME@MODE picks the action mode"
+            "ppo-pointmass-residual, ppo-robots-randomized-residual) or PATH.zip; "
+            "NAME@MODE picks the action mode"
         ),
     )
     cp.add_argument("--episodes", type=_positive_int, default=10)

@@ -140,11 +140,11 @@ class EnergeticSwarmPointMassEnv(SwarmEnvBase):
     ## Episode end
 
     Terminated when two members come closer than ``collision_distance`` (default
-    0.4 m, the robots' 2 x body radius; 0 disables), a member is farther than
-    ``arena_radius`` (default: the task's, 20 m at the paper's member counts) from the
-    desired center, the state becomes
-    non-finite, or two members coincide (``CoincidentMembersError`` is caught; the
-    last finite observation is returned). ``info["termination"]`` names the cause.
+    0.4 m, a little inside the robots' 0.5 m, twice their body radius; 0 disables), a
+    member is farther than ``arena_radius`` (default: the task's, 20 m at the paper's
+    member counts) from the desired center, the state becomes non-finite, or two members
+    coincide (``CoincidentMembersError`` is caught; the last finite observation is
+    returned). ``info["termination"]`` names the cause.
     Truncated by the registered ``TimeLimit`` after 1800 steps (30 s).
 
     ## Info
