@@ -153,6 +153,17 @@ def _point_mass(num_members: int, warmup: int, ticks: int) -> dict[str, float]:
     return row
 
 
+def _load_kernels() -> None:
+    """One untimed pass through every compiled path: numba compiles a kernel at its first
+    call (seconds) and caches it on disk, so in a fresh checkout the first size to reach a
+    kernel would time the compiler (350 ms a tick at 50 robots, where the rows' dual is
+    first called). 100 point masses over their first 2 s reach the pair and rate
+    kernels, the neighbour test, the box-only and rows' duals and the relaxation; 50
+    robots the robots' sparse rows."""
+    _point_mass(100, 120, 1)
+    _robots(50, 60, 1)
+
+
 def bench_scale(*, quick: bool = False) -> dict[str, list[dict]]:
     """Rows ``{"members", part: seconds per control tick, ...}`` for the robots, the point
     masses in the start's transient and the point masses in steady flight.
@@ -160,8 +171,10 @@ def bench_scale(*, quick: bool = False) -> dict[str, list[dict]]:
     The transient window starts at tick 30 (``quick``: 30 ticks for the robots, 15 for
     the point masses) or 120 (120 ticks): the bound is still 25 N, the swarm expands into
     its target and most steps relax ``B u = nu``. The point masses' steady window starts
-    at :data:`STEADY_FROM` (5 s) and is as long.
+    at :data:`STEADY_FROM` (5 s) and is as long. The compiled kernels are loaded (or, in a
+    fresh checkout, compiled and cached) by an untimed pass first (:func:`_load_kernels`).
     """
+    _load_kernels()
     warmup, ticks = (30, 30) if quick else (120, 120)
     robots = [{"members": m, **_robots(m, warmup, ticks)} for m in ROBOTS]
     pm_ticks = ticks // 2 if quick else ticks
