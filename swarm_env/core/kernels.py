@@ -1,4 +1,5 @@
-"""The all-pairs interaction (3)-(4) as a compiled kernel, for large swarms.
+"""Compiled kernels for large swarms: the all-pairs interaction (3)-(4), its time
+derivative along the motion, and the pairs whose barrier row can bind.
 
 The attraction ``B / r`` never decays, so no cut-off radius is exact: every member
 feels every other. numpy evaluates the law on the full ``(M, M)`` matrix; at ``M = 1000``

@@ -400,8 +400,8 @@ def barrier_rows(
         push = gain * (math.sqrt(n) * bound)
         if tau > 0.0:
             scale = 1.0 + tau * (a1 + a2)
-            dj = jerk_free - jerk_free.mean(axis=0)
-            jerk = np.sqrt(np.einsum("ij,ij->i", dj, dj))
+            dj_mean = jerk_free - jerk_free.mean(axis=0)
+            jerk = np.sqrt(np.einsum("ij,ij->i", dj_mean, dj_mean))
             cross = 2.0 * float(accel.max()) + 2.0 * math.sqrt(n) * bound * float(gain.max())
             c = (
                 push * np.abs(1.0 + tau * (a1 + a2 - damping_rate))
@@ -425,15 +425,12 @@ def barrier_rows(
         i, j = all_pairs(m)
     if i.size == 0:
         return None
-    parts = [x, v, a_free] if tau <= 0.0 else [x, v, a_free, jerk_free]
+    held = tau > 0.0
+    parts = [x, v, a_free, jerk_free] if held else [x, v, a_free]
     state = np.concatenate(parts, axis=1)
     diff = (state[i] - state[j]).reshape(-1, len(parts), n)  # (pairs, [dx, dv, da, dj], n)
-    beta_i = beta_j = 0.0
-    if tau > 0.0:
-        beta_i, beta_j = damping_rate[i], damping_rate[j]
-        dj = diff[:, 3]
-    else:
-        dj = None
+    dj = diff[:, 3] if held else None
+    beta_i, beta_j = (damping_rate[i], damping_rate[j]) if held else (0.0, 0.0)
     rhs, w_i, w_j = held_barrier(
         diff[:, 0], diff[:, 1], diff[:, 2], dj, config.distance, (a1, a2), tau, beta_i, beta_j
     )
