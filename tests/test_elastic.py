@@ -59,10 +59,33 @@ def test_rows_the_box_cannot_meet_give_way_by_the_least_largest_excess(seed):
                         tol=1e-9)  # fmt: skip
     assert sol.converged
     assert np.all(np.abs(sol.u) <= bound + 1e-12)  # the box holds
-    # the largest excess first (within a percent: its weight is TAU_WEIGHT r times the
-    # sum's, not infinitely more), then the sum: at most the uniform relaxation's
+    # the largest excess first (within a percent: its weight is TAU_WEIGHT times the
+    # sum's, not infinitely more, and only ten rows can trade), then the sum: at most
+    # the uniform relaxation's
     assert t_min - 1e-7 <= sol.row_excess.max() <= 1.01 * t_min
     assert sol.row_excess.sum() <= t_min * G.shape[0] + 1e-7
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_rows_that_never_bind_leave_the_relaxed_answer_as_it_was(seed):
+    """A relaxed tick with rows added that hold by a wide margin (a pair just entering the
+    neighbour search's reach): the same forces, so the answer does not jump with the
+    number of rows passed."""
+    rng, B, nu, G = _problem(seed)
+    lo, hi = np.full(K, -1.0), np.full(K, 1.0)
+    h = -np.abs(G).sum(axis=1) * rng.uniform(0.5, 1.2, G.shape[0])  # the box cannot meet
+    far = rng.normal(size=(30, K))
+    far /= np.linalg.norm(far, axis=1)[:, None]
+    G2, h2 = np.vstack([G, far]), np.concatenate([h, np.full(30, 10.0 * K)])
+    a, b = (
+        elastic_solve(
+            B, nu, np.ones(K), default_priorities(4), lo, hi, sp.csr_matrix(g), hh, tol=1e-9
+        )  # fmt: skip
+        for g, hh in ((G, h), (G2, h2))
+    )
+    assert a.converged and b.converged and a.row_excess.max() > 1e-3
+    assert np.all(b.row_excess[G.shape[0] :] == 0.0)
+    np.testing.assert_allclose(b.u, a.u, atol=1e-5)
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -6,15 +6,16 @@ others (temperature, potential) in least squares, then the effort. Stated as one
 QP with *exact penalties* (Fletcher's elastic mode):
 
     min  1/2 u' W u + 1/2 sum_soft g_i s_i^2 + rho_top sum_top |s_i|
-         + rho_rows (sum_j t_j + TAU_WEIGHT r tau)
+         + rho_rows (sum_j t_j + TAU_WEIGHT tau)
     s.t. s = D (B u - nu),  G u - t <= h,  0 <= t <= tau,  lo <= u <= hi,
 
 ``D`` scaling each row of ``B`` to unit norm. An L1 penalty is exact: once its weight
 exceeds the multiplier the constraint would have as a hard one, the penalised problem's
 answer meets the constraint exactly whenever it can be met. So the rows hold exactly
-when the box allows them; where it does not, the largest excess ``tau`` is the least
-possible (within a percent: its weight is finite) and every other row holds as far as
-it can (the pairs that cannot brake give way, the others hold: a uniform relaxation of
+when the box allows them; where it does not, the largest excess ``tau`` comes first (the
+least possible unless lowering it raises the excesses' sum :data:`TAU_WEIGHT` times as
+much: about that many rows giving way together) and every other row holds as far as it
+can (the pairs that cannot brake give way, the others hold: a uniform relaxation of
 every row would loosen rows that could hold); the top rows likewise under them. With
 ``exact=True`` every row of ``B`` gets an exact penalty (the top rows a level above the
 others), so the answer meets ``B u = nu`` whenever the box and the rows allow: the QP
@@ -49,8 +50,11 @@ __all__ = ["ElasticSolution", "elastic_solve", "gradient_bound"]
 #: Ratio between consecutive levels of the exact penalties (rows over top rows over the
 #: soft rows' largest gradient).
 LEVEL_RATIO = 1e2
-#: The largest excess's weight over the sum's, per row (relaxed answers).
-TAU_WEIGHT = 10.0
+#: The largest excess's weight over the excesses' sum (relaxed answers). Fixed, not a
+#: multiple of the number of rows passed: rows that never bind (a pair entering the
+#: neighbour search's reach) leave the relaxed answer as it was, so it does not jump
+#: from tick to tick with the row count.
+TAU_WEIGHT = 200.0
 #: PIQP's absolute and relative tolerances.
 _EPS = (1e-9, 1e-10)
 
@@ -169,13 +173,13 @@ def elastic_solve(
     nt = int(l1.sum())
     # x = [u (k), s (m: scaled residuals), e (nt: |s| on the L1 level), t (r: each row's
     # excess), tau (the largest excess; relaxed answers only)]. The rows' cost sum t keeps
-    # every row that can hold exact; tau, TAU_WEIGHT r times heavier, puts the largest
+    # every row that can hold exact; tau, TAU_WEIGHT times heavier, puts the largest
     # excess first: no row gives way by more than it must.
     nr = r + (1 if r and not exact else 0)
     sizes = (k, m, nt, nr)
     P = sp.diags(np.concatenate([w, soft_w, np.zeros(nt + nr)]), format="csc")
     c = np.concatenate([np.zeros(k + m), l1_w[l1], np.full(r, rho_rows),
-                        np.full(nr - r, rho_rows * TAU_WEIGHT * r)])  # fmt: skip
+                        np.full(nr - r, rho_rows * TAU_WEIGHT)])  # fmt: skip
     n = sum(sizes)
     s0, e0, t0 = k, k + m, k + m + nt  # where s, e and t start in x
     # B_n u - s = nu_n
