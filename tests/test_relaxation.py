@@ -238,7 +238,9 @@ def test_a_ranked_solve_that_stalls_says_so(monkeypatch):
     import swarm_env.allocation.fallback as fallback
     from swarm_env.allocation.elastic import ElasticSolution
 
-    B, nu, G, h, lo, hi = _conflict(100)
+    # a conflict whose ranked solve converges (on about a third of these draws a level
+    # with hard rows stops at PIQP's iteration limit by itself, and says so)
+    B, nu, G, h, lo, hi = _conflict(102)
     pri = np.r_[np.ones(6), np.zeros(6)]
     honest = QPAllocator(4, 16).solve(B, nu, lo, hi, G=G, h=h, row_priorities=pri)
     solve = fallback.elastic_solve
