@@ -15,9 +15,13 @@ want="$(cat pyproject.toml scripts/setup-venv.sh | sha256sum | cut -d' ' -f1) [$
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   pip=(.venv/bin/python -m pip install --quiet --disable-pip-version-check)
   if [[ ",$extras," == *",rl,"* ]]; then
-    # The CPU build of torch first: stable-baselines3's plain `torch` requirement would
-    # otherwise pull a multi-GB CUDA build. 2.13.0 satisfies the rl extra's range.
-    .venv/bin/python -c 'import torch' 2>/dev/null || "${pip[@]}" "torch==2.13.0"
+    # The CPU build of torch first, from PyTorch's CPU index (PyPI's Linux wheel is the
+    # multi-GB CUDA build, which stable-baselines3's plain `torch` requirement would
+    # otherwise pull; no retries, so a machine that cannot reach it falls back on the
+    # indexes pip is configured with at once). 2.13.0 satisfies the rl extra's range.
+    .venv/bin/python -c 'import torch' 2>/dev/null ||
+      "${pip[@]}" --retries 0 --timeout 10 --index-url https://download.pytorch.org/whl/cpu \
+        "torch==2.13.0"
   fi
   if [ -n "$extras" ]; then "${pip[@]}" -e ".[$extras]"; else "${pip[@]}" -e .; fi
   echo "$want" > "$stamp"
