@@ -377,7 +377,8 @@ def barrier_rows(
     m, n = x.shape
     a1, a2 = config.first_rate, config.rate
     tau = hold_lead(hold, a2)
-    if tau > 0.0 and (jerk_free is None or damping_rate is None):
+    held = tau > 0.0  # the rows asked of the held force
+    if held and (jerk_free is None or damping_rate is None):
         raise InvalidValueError("barrier_rows with a hold needs jerk_free and damping_rate")
     bound = float(np.max(np.maximum(np.abs(lo), np.abs(hi))))
     # Neighbour search: with s_i = |v_i - vbar|, e_i = |a_i - abar| and f_i = |j_i - jbar|
@@ -398,7 +399,7 @@ def barrier_rows(
         speed = np.sqrt(np.einsum("ij,ij->i", dv, dv))
         accel = np.sqrt(np.einsum("ij,ij->i", da, da))
         push = gain * (math.sqrt(n) * bound)
-        if tau > 0.0:
+        if held:
             scale = 1.0 + tau * (a1 + a2)
             dj_mean = jerk_free - jerk_free.mean(axis=0)
             jerk = np.sqrt(np.einsum("ij,ij->i", dj_mean, dj_mean))
@@ -425,7 +426,6 @@ def barrier_rows(
         i, j = all_pairs(m)
     if i.size == 0:
         return None
-    held = tau > 0.0
     parts = [x, v, a_free, jerk_free] if held else [x, v, a_free]
     state = np.concatenate(parts, axis=1)
     diff = (state[i] - state[j]).reshape(-1, len(parts), n)  # (pairs, [dx, dv, da, dj], n)
